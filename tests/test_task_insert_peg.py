@@ -126,7 +126,7 @@ def test_expert_inserts_in_a_redrawn_world_and_pose_replay_jams(env: insert_peg.
     assert expert.success and expert.failure_category is None
     assert env.task_state()["depth_frac"] >= 0.8
 
-    replay = replay_poses(env, SEED, SEED, demo.reached_poses, demo.gripper)
+    replay = replay_poses(env, SEED, SEED, demo.reference_poses, demo.gripper)
     assert not replay.success and replay.reached_contact_phase
     assert replay.failure_category in ("excess_force_jam", "insufficient_force")
 

@@ -1,4 +1,9 @@
-"""Expert episodes, pose replay and ``sim-check``: the evidence that each task needs force regulation.
+"""Expert episodes, reference replay, the regulation bound and ``sim-check``.
+
+``sim-check`` measures FP2's decomposition per world (see :mod:`fp2_plugins.mujoco.regulation`): the expert,
+its camera-only reference replayed with S = 0 in a world whose unobservable part is re-drawn (the task needs
+force when this fails), and the same reference with a fresh feedback-only regulator there (the regulation
+bound: what an RFM with the right motion plus π_F can at best reach).
 
 Episode success (SR tasks): ``is_success()`` held for :data:`SUCCESS_HOLD_STEPS` consecutive 50 Hz steps at
 some point, or true at the last step. An episode ends after success has been held for
@@ -63,6 +68,7 @@ class ExpertEpisode:
     score: float
     steps: int
     reached_poses: np.ndarray  # (T, 7)
+    reference_poses: np.ndarray  # (T, 7) the commanded reference pose of each step
     gripper: np.ndarray  # (T,)
     forces_tcp: np.ndarray  # (T, 3) measured robot-on-environment force, TCP frame, N
     failure_category: str | None
@@ -97,7 +103,7 @@ def run_expert(
     options = None if perturb_seed is None else {"perturb_seed": perturb_seed}
     obs, info = env.reset(seed=seed, options=options)
     tracker = SuccessTracker()
-    poses, grippers, forces, records = [], [], [], []
+    poses, refs, grippers, forces, records = [], [], [], [], []
     steps = 0
     while True:
         twist = twist_in_tcp_frame(np.asarray(info["tcp_twist"]), np.asarray(info["tcp_pose"])[3:])
@@ -108,6 +114,7 @@ def run_expert(
         reached = np.asarray(info["tcp_pose"], dtype=np.float64)
         gripper = float(command[COMMAND_SLICES["gripper"]][0])
         poses.append(reached)
+        refs.append(np.asarray(command[COMMAND_SLICES["pose"]], dtype=np.float64))
         grippers.append(gripper)
         forces.append(np.asarray(obs["wrench"][:3], dtype=np.float64))
         if keep_records or on_step is not None:
@@ -128,6 +135,7 @@ def run_expert(
         score=float(env.score()),
         steps=steps,
         reached_poses=np.asarray(poses),
+        reference_poses=np.asarray(refs),
         gripper=np.asarray(grippers),
         forces_tcp=np.asarray(forces),
         failure_category=None if success else env.failure_category(),
@@ -167,6 +175,44 @@ def replay_poses(
     )
 
 
+def run_regulation_bound(
+    env: Any, seed: int, perturb_seed: int | None, reference: np.ndarray, gripper: np.ndarray
+) -> ReplayEpisode:
+    """Execute a recorded camera-only ``reference`` (T, 7) with (Σ, S, Ŵ) from a fresh feedback-only regulator
+    (``env.make_regulator()``) in the world of ``seed`` re-drawn by ``perturb_seed``; past the reference's end
+    its last pose is held (still regulated) until the episode ends or success has been held."""
+    from fp2_plugins.mujoco.regulation import RegulatedTask, measure
+
+    if not isinstance(env, RegulatedTask):
+        raise TypeError(
+            f"{type(env).__name__}: no visible_world()/make_regulator(); cannot measure the bound"
+        )
+    options = None if perturb_seed is None else {"perturb_seed": perturb_seed}
+    env.reset(seed=seed, options=options)
+    regulator = env.make_regulator()
+    tracker = SuccessTracker()
+    info: dict[str, Any] = {"is_success": False}
+    t = 0
+    while True:
+        k = min(t, len(reference) - 1)
+        ref = reference[k]
+        command = regulator.act(measure(env), ref).pack(ref, gripper=float(gripper[k]))
+        _, _, terminated, truncated, info = env.step(command)
+        t += 1
+        tracker.update(bool(info["is_success"]))
+        if terminated or truncated or tracker.done:
+            break
+    success = tracker.finish(bool(info["is_success"]))
+    return ReplayEpisode(
+        seed=seed,
+        perturb_seed=perturb_seed,
+        success=success,
+        score=float(env.score()),
+        failure_category=None if success else env.failure_category(),
+        reached_contact_phase=bool(env.reached_contact_phase()),
+    )
+
+
 def sim_check(
     task: str,
     trials: int,
@@ -176,45 +222,45 @@ def sim_check(
     variant: str | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> dict[str, Any]:
-    """Expert vs pure pose replay, both scored in worlds whose unobservable part is re-drawn.
+    """Expert, camera-only reference replay (S = 0) and the regulation bound, in re-drawn worlds.
 
-    For trial i (seed s = seed + i): the expert runs in the nominal world of s and its reached poses are
-    recorded; the replay re-executes them with S = 0 in the world of s re-drawn by perturb seed s; the
-    expert is also scored in that re-drawn world.
+    For trial i (seed s = seed + i): the expert runs in the world of s and its commanded reference poses
+    are recorded; in the world of s re-drawn by perturb seed s, (1) the expert runs again, (2) the recorded
+    reference is replayed with S = 0 and (3) it is executed with a fresh feedback-only regulator
+    (:func:`run_regulation_bound`; only for tasks that implement :class:`~.regulation.RegulatedTask`).
     """
+    from fp2_plugins.mujoco.regulation import RegulatedTask
     from fp2_plugins.mujoco.tasks import make_task_env
 
     if trials < 1:
         raise ValueError(f"--trials: expected >= 1, got {trials}")
     env = make_task_env(task, overrides, variant, render_images=False)
+    regulated = isinstance(env, RegulatedTask)
+    rows: dict[str, list[Any]] = {k: [] for k in ("expert", "replay", "bound")}
     try:
-        expert_ok, replay_ok, replay_failures, expert_scores, replay_scores = [], [], [], [], []
         for i in range(trials):
             s = seed + i
             demo = run_expert(env, s)
-            replay = replay_poses(env, s, s, demo.reached_poses, demo.gripper)
-            expert = run_expert(env, s, s)
-            expert_ok.append(expert.success)
-            replay_ok.append(replay.success)
-            expert_scores.append(expert.score)
-            replay_scores.append(replay.score)
-            if replay.failure_category is not None:
-                replay_failures.append(replay.failure_category)
+            rows["replay"].append(replay_poses(env, s, s, demo.reference_poses, demo.gripper))
+            rows["expert"].append(run_expert(env, s, s))
+            if regulated:
+                rows["bound"].append(run_regulation_bound(env, s, s, demo.reference_poses, demo.gripper))
             if progress is not None:
                 progress(i)
     finally:
         env.close()
-    counts = {k: replay_failures.count(k) for k in sorted(set(replay_failures))}
-    return {
-        "task": task,
-        "trials": trials,
-        "seed": seed,
-        "expert_success_rate": float(np.mean(expert_ok)),
-        "replay_success_rate": float(np.mean(replay_ok)),
-        "expert_mean_score": float(np.mean(expert_scores)),
-        "replay_mean_score": float(np.mean(replay_scores)),
-        "replay_failure_categories": counts,
-    }
+    out: dict[str, Any] = {"task": task, "trials": trials, "seed": seed, "variant": variant}
+    names = {"expert": "expert", "replay": "replay", "bound": "regulation_bound"}
+    for key, name in names.items():
+        episodes = rows[key]
+        if not episodes:
+            out[f"{name}_success_rate"] = None
+            continue
+        failures = [e.failure_category for e in episodes if e.failure_category is not None]
+        out[f"{name}_success_rate"] = float(np.mean([e.success for e in episodes]))
+        out[f"{name}_mean_score"] = float(np.mean([e.score for e in episodes]))
+        out[f"{name}_failure_categories"] = {k: failures.count(k) for k in sorted(set(failures))}
+    return out
 
 
 def expert_label_features(command: np.ndarray, phase: int) -> dict[str, np.ndarray]:

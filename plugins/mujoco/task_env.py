@@ -296,6 +296,16 @@ class TaskEnv(gym.Env, abc.ABC):
     def sim_time_s(self) -> float:
         return float(self.data.time)
 
+    @property
+    def period_s(self) -> float:
+        """One env step (the 50 Hz control period), s."""
+        return self.config.control_substeps * float(self.model.opt.timestep)
+
+    @property
+    def episode_time_s(self) -> float:
+        """Time since ``reset`` (s): env steps × the control period (settling excluded)."""
+        return self._steps * self.period_s
+
     def _observation(self) -> dict[str, Any]:
         agent_pos = np.concatenate([self.arm.tcp_pose(), [self.arm.gripper_opening()]]).astype(np.float32)
         obs: dict[str, Any] = {}

@@ -9,12 +9,13 @@ collision (which glues a flat peg face resting on the rim edges with inverted no
 coefficient (MuJoCo takes the larger of the two geoms', and the block's is tiny).
 
 Why force control. A flat peg more than ``clearance + chamfer`` (≈ 1 mm) off the hole axis rests on the
-rim. The hole's unobservable 1–2 mm offset therefore separates two worlds of one seed by 0–4 mm: pure
-impedance (S = 0) replaying the poses a successful insertion reached lands on the rim and presses the top
-face ever harder as its reference sinks to the recorded depth ("excess_force_jam"); it succeeds only when
-the two holes lie within the chamfer of each other (about one seed in four). The expert pushes along the
-hole axis in force mode, lets x/y comply (0 N) so the chamfer centres the peg, and on a flat rim steps off
-it towards the hole, which the F/T torque points to (the rim carries the peg on the side away from it).
+rim, and the hole's unobservable offset (1–2 mm, beyond that capture range by design) puts it there in
+every world. The camera-only reference (straight down onto the *nominal* hole) replayed with pure impedance
+(S = 0) therefore lands on the rim and presses the top face ever harder as the reference sinks to the hole
+floor ("excess_force_jam"). What the cameras cannot see goes through (Σ, S, Ŵ): the regulator pushes along
+the hole axis in force mode with x/y compliant (0 N) so the chamfer centres the peg, and on the flat rim
+slides the peg towards the hole in force mode, in the direction the averaged F/T torque gives, for a
+bounded distance (see :mod:`.insert_peg_expert`). The reference motion never depends on the hidden offset.
 
 Randomisation. Nominal (visible, from ``rng``): hole position on the table, start pose. Unobservable
 (``unobservable_rng``): a ``hole_offset_range_m`` hole offset in a random direction, ±``top_height_jitter_m``
@@ -35,14 +36,17 @@ import mujoco
 import numpy as np
 
 from fp2_plugins.mujoco.arm import ToolGeom, ToolSpec, table_xml
+from fp2_plugins.mujoco.regulation import measure
 from fp2_plugins.mujoco.sim_robot import SimArmConfig
 from fp2_plugins.mujoco.task_env import SceneSpec, TaskEnv, TaskEnvConfig
 from fp2_plugins.mujoco.tasks.insert_peg_expert import (
     DOWN_QUAT,
     PHASES,
     HoleGeometry,
-    PegExpert,
     PegExpertConfig,
+    PegPlan,
+    PegRegulator,
+    PegVisibleWorld,
 )
 
 __all__ = [
@@ -208,7 +212,9 @@ class InsertPegEnv(TaskEnv):
         self._hole_xy_nominal = np.zeros(2)
         self._top_z = self._top_z_nominal = c.table_top_z_m + c.block_height_m
         self._friction = c.friction
-        self._expert: PegExpert | None = None
+        self._world: PegVisibleWorld | None = None
+        self._plan: PegPlan | None = None
+        self._expert: PegRegulator | None = None
         self._expert_step = -1
         self._expert_cmd = np.zeros(26, dtype=np.float32)
         self._reset_tracking()
@@ -271,14 +277,15 @@ class InsertPegEnv(TaskEnv):
         m.body_pos[self._block_body] = (*self._hole_xy, self._top_z)
         m.geom_friction[self._peg_geom, 0] = self._friction
         pose = np.concatenate([start, DOWN_QUAT])
-        self._expert = PegExpert(
-            c.expert,
-            self._hole_xy_nominal,
-            self._top_z_nominal,
-            c.hole_depth_m,
-            pose,
-            self.config.control_substeps * m.opt.timestep,
+        self._world = PegVisibleWorld(
+            hole_xy_m=(float(self._hole_xy_nominal[0]), float(self._hole_xy_nominal[1])),
+            top_z_m=float(self._top_z_nominal),
+            hole_depth_m=float(c.hole_depth_m),
+            start_pose=tuple(float(x) for x in pose),
+            dt_s=self.config.control_substeps * float(m.opt.timestep),
         )
+        self._plan = PegPlan(c.expert, self._world)
+        self._expert = self.make_regulator()
         self._expert_step = -1
         self._reset_tracking()
         return pose
@@ -389,15 +396,25 @@ class InsertPegEnv(TaskEnv):
         }
 
     # ------------------------------------------------------------------ expert
+    def visible_world(self) -> PegVisibleWorld:
+        """The camera-visible part of this world (nominal hole and height, start pose)."""
+        if self._world is None:
+            raise RuntimeError("InsertPegEnv.visible_world: call reset() first")
+        return self._world
+
+    def make_regulator(self) -> PegRegulator:
+        """A fresh feedback-only regulator built from :meth:`visible_world` alone."""
+        return PegRegulator(self.task_config.expert, self.visible_world())
+
     def expert_action(self) -> np.ndarray:
-        """The teleoperator-like expert's (26,) command; one state-machine update per env step."""
-        if self._expert is None:
+        """The expert's (26,) command: the camera-only plan's pose + the regulator's (Σ, S, Ŵ); one
+        regulator update per env step."""
+        if self._expert is None or self._plan is None:
             raise RuntimeError("InsertPegEnv.expert_action: call reset() first")
         if self._expert_step != self._steps:  # calling twice in one step must not advance the state machine
             self._expert_step = self._steps
-            self._expert_cmd = self._expert.act(
-                self.arm.tcp_pose(), self.arm.tcp_twist(), self.arm.wrench_base()
-            )
+            ref = self._plan.pose(self.episode_time_s)
+            self._expert_cmd = self._expert.act(measure(self), ref).pack(ref)
         return self._expert_cmd.copy()
 
     def expert_phase(self) -> int:

@@ -7,17 +7,25 @@ horizontal, a flat top face around it and a floor. MuJoCo has no concave primiti
 ``segments`` boxes whose inner faces form the polygon (shared/notes/mujoco.md: a 10 mm peg enters a 32-box
 hole at 0.05–0.2 mm clearance with stiff contacts); a square frame fills the block out to its edges.
 
-:class:`PegExpert` inserts like a force-feedback teleoperator. It aims at the *nominal* hole (what the cameras
-show) and lets force feedback absorb the 1–2 mm it cannot see. Phases (:data:`PHASES`):
+The expert honours FP2's decomposition (:mod:`fp2_plugins.mujoco.regulation`): its reference motion is the
+camera-only :class:`PegPlan` and everything that depends on the 1–2 mm the cameras cannot see goes through
+(Σ, S, Ŵ) from :class:`PegRegulator`, which reads only measurements, time and :class:`PegVisibleWorld`.
 
-``approach`` (position mode, minimum-jerk to ``hover_m`` above the nominal hole, then wait until the
-arm has settled), ``descend`` (position mode, slowly down until the F/T reads contact), ``insert`` (Σ = TCP
-frame, whose z is the peg axis = the hole axis pointing into the hole; S = fx, fy, fz; Ŵ = ``insert_force_n``
-along z and 0 N sideways, so the chamfer centres the peg), ``search`` (the peg sat on the flat rim for
-``rim_wait_s``: the F/T torque averaged while pressing gives the hole's direction — the rim carries the peg on
-the side away from the hole — so lift ``search_lift_m`` and step sideways in position mode, then descend
-again) and ``hold`` (position mode at the seated pose). Sliding on the rim instead fails: with a light push
-the contact chatters and sticks, and the torque's direction is unreadable while sliding.
+:class:`PegPlan` (reference, from the visible world only): minimum-jerk to ``hover_m`` above the *nominal*
+hole, a short settle, then straight down at ``descend_speed_mps`` to the nominal hole floor, and hold there;
+the orientation keeps the peg axis vertical. Replayed with S = 0 in a world whose hole is 1–2 mm off it
+lands on the rim and presses ever harder ("excess_force_jam").
+
+:class:`PegRegulator` (phases :data:`PHASES`): ``approach`` / ``descend`` in position mode (as the plan
+moves) until the F/T reads touch-down; ``insert``: Σ = TCP frame (z = peg axis into the hole), S = fx fy fz,
+Ŵ = ``insert_force_n`` along z and 0 N sideways, so the chamfer centres the peg; ``search``: the peg sat on
+the flat rim for ``rim_wait_s`` without dropping in — the F/T torque averaged over the last ``rim_feel_s``
+points away from the hole (the rim carries the peg on the side away from it), so the peg *slides* towards
+the hole in force mode (Ŵ = ``slide_force_n`` towards it and ``slide_press_n`` down), stopped after
+``slide_travel_m`` of measured travel (or as soon as it drops in), then pushes and feels again; ``hold``:
+seated (deep and still), it keeps pushing with ``hold_force_n``, x/y compliant. A bounded slide works where
+an unbounded one slides past the hole; the offsets (1–2 mm) lie beyond clearance + chamfer (0.95 mm), so
+most episodes need one slide.
 """
 
 from __future__ import annotations
@@ -28,14 +36,12 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from fp2_plugins.mujoco.command import pack_command
+from fp2_plugins.mujoco.regulation import Measurement, Regulation
 
 PHASES: tuple[str, ...] = ("approach", "descend", "insert", "search", "hold")
 DOWN_QUAT = np.array([0.0, 1.0, 0.0, 0.0])
 """TCP orientation with its z axis (the peg axis) pointing straight down, x along the base x."""
 _FORCE_XYZ = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
-
-_Z = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
 
 
 def _fmt(xs: np.ndarray | tuple[float, ...] | list[float]) -> str:
@@ -145,27 +151,38 @@ class HoleGeometry:
 
 @dataclass(frozen=True)
 class PegExpertConfig:
-    """Speeds, forces and thresholds of :class:`PegExpert` per phase (SI units)."""
+    """Speeds, forces and thresholds of :class:`PegPlan` and :class:`PegRegulator` (SI units)."""
 
     approach_speed_mps: float = 0.07
     approach_min_s: float = 0.8
     hover_m: float = 0.008  # approach point above the nominal top face
-    settle_tol_m: float = 1.5e-4  # a move ends once the TCP is this close to its target ...
-    settle_speed_mps: float = 0.003  # ... and this slow
-    settle_max_s: float = 0.5
+    settle_s: float = 0.3  # the plan waits this long at the hover point
     descend_speed_mps: float = 0.015
     contact_force_n: float = 1.5  # F/T axial force that counts as touch-down
     insert_force_n: float = 12.0
     drop_m: float = 4e-4  # below the touch-down height: the peg has entered the chamfer
     rim_wait_s: float = 0.2  # pushing on a flat rim this long without dropping in → search
     rim_feel_s: float = 0.1  # the last part of the wait averages the F/T torque for the hole direction
-    search_step_m: float = 0.0014  # first lateral step towards the hole; later steps are smaller
-    search_step_min_m: float = 0.0007
-    search_lift_m: float = 5e-4  # off the rim while stepping sideways
-    search_move_s: float = 0.15
+    slide_force_n: float = 4.0  # lateral push towards the hole while sliding on the rim
+    slide_press_n: float = 3.0  # axial push while sliding (light: the peg must slide, not stick)
+    slide_travel_m: float = 0.0025  # a slide stops after this much measured lateral travel ...
+    slide_max_s: float = 0.6  # ... or after this long
     min_torque_nm: float = 0.003  # weaker torques give no direction
+    hold_force_n: float = 8.0  # seated: keep pressing (x/y compliant)
     seat_speed_mps: float = 0.002  # seated: slower than this ...
     seat_s: float = 0.1  # ... for this long
+
+
+@dataclass(frozen=True)
+class PegVisibleWorld:
+    """What the cameras show: the nominal hole (x, y) and top-face height, the hole depth (m), the start pose
+    (7,) and the control period (s). None of the unobservable deviations."""
+
+    hole_xy_m: tuple[float, float]
+    top_z_m: float
+    hole_depth_m: float
+    start_pose: tuple[float, ...]
+    dt_s: float
 
 
 def _min_jerk(tau: float) -> float:
@@ -173,38 +190,50 @@ def _min_jerk(tau: float) -> float:
     return t * t * t * (10.0 - 15.0 * t + 6.0 * t * t)
 
 
-class PegExpert:
-    """State machine; ``act(tcp_pose, tcp_twist, wrench_base)`` once per 50 Hz step returns the (26,) command.
+class PegPlan:
+    """The camera-only reference: ``pose(t_s)`` (7,) TCP pose at time ``t_s`` (see the module docstring)."""
 
-    It knows the nominal hole position (the cameras') and the nominal top height, never the deviations.
-    """
-
-    def __init__(
-        self,
-        config: PegExpertConfig,
-        hole_xy_nominal_m: np.ndarray,
-        top_z_nominal_m: float,
-        hole_depth_m: float,
-        start_pose: np.ndarray,
-        dt_s: float,
-    ) -> None:
+    def __init__(self, config: PegExpertConfig, world: PegVisibleWorld) -> None:
         self.cfg = config
-        self.dt_s = float(dt_s)
-        self.hole_xy = np.asarray(hole_xy_nominal_m, dtype=np.float64).copy()
-        self.top_z = float(top_z_nominal_m)
-        self.depth_m = float(hole_depth_m)
+        self.start = np.asarray(world.start_pose, dtype=np.float64)[:3].copy()
+        self.hover = np.array([*world.hole_xy_m, world.top_z_m + config.hover_m])
+        dist = float(np.linalg.norm(self.hover - self.start))
+        self.approach_s = max(config.approach_min_s, dist / config.approach_speed_mps)
+        self.descend_start_s = self.approach_s + config.settle_s
+        self.floor_z = world.top_z_m - world.hole_depth_m
+        self.descend_s = (self.hover[2] - self.floor_z) / config.descend_speed_mps
+
+    def position(self, t_s: float) -> np.ndarray:
+        if t_s <= self.approach_s:
+            return self.start + _min_jerk(t_s / self.approach_s) * (self.hover - self.start)
+        down = min(max(t_s - self.descend_start_s, 0.0), self.descend_s) * self.cfg.descend_speed_mps
+        return self.hover - np.array([0.0, 0.0, down])
+
+    def pose(self, t_s: float) -> np.ndarray:
+        return np.concatenate([self.position(t_s), DOWN_QUAT])
+
+
+class PegRegulator:
+    """Feedback-only (Σ, S, Ŵ) for Insert Peg: ``act(measurement, reference_pose)`` once per 50 Hz step.
+
+    Built from :class:`PegVisibleWorld` alone; it reads measured pose, twist and wrench, never the hole's
+    true position, height or friction."""
+
+    def __init__(self, config: PegExpertConfig, world: PegVisibleWorld) -> None:
+        self.cfg = config
+        self.dt_s = float(world.dt_s)
+        self.top_z = float(world.top_z_m)
+        self.depth_m = float(world.hole_depth_m)
+        self.descend_start_s = PegPlan(config, world).descend_start_s
         self.phase = 0
-        self._t_s = 0.0
-        self._from = np.asarray(start_pose, dtype=np.float64)[:3].copy()
-        self._to = np.array([*self.hole_xy, self.top_z + config.hover_m])
-        dist = float(np.linalg.norm(self._to - self._from))
-        self._move_s = max(config.approach_min_s, dist / config.approach_speed_mps)
-        self._ref = self._to.copy()
+        self._t_s = 0.0  # time in the current phase
         self._z_touch = self.top_z
         self._entered = False
         self._slow_s = 0.0
         self._feel = np.zeros(2)  # summed support-centroid moments (τy, −τx) while pressing on the rim
-        self._tries = 0
+        self._slide_dir = np.zeros(2)
+        self._slide_from = np.zeros(2)
+        self._blind_slides = 0
 
     @property
     def phase_name(self) -> str:
@@ -214,76 +243,68 @@ class PegExpert:
         self.phase = phase
         self._t_s = 0.0
 
-    def act(self, tcp_pose: np.ndarray, tcp_twist: np.ndarray, wrench_base: np.ndarray) -> np.ndarray:
+    def act(self, m: Measurement, reference_pose: np.ndarray) -> Regulation:
         c = self.cfg
         self._t_s += self.dt_s
-        t = self._t_s
-        pos = np.asarray(tcp_pose[:3], dtype=np.float64)
-        fz = -float(wrench_base[2])  # robot-on-environment force pushing down (base z up)
-        if self.phase in (0, 3):  # approach / search: minimum-jerk move in position mode, then descend
-            self._ref = self._from + _min_jerk(t / self._move_s) * (self._to - self._from)
-            settled = (
-                float(np.linalg.norm(pos - self._to)) < c.settle_tol_m
-                and float(np.linalg.norm(tcp_twist[:3])) < c.settle_speed_mps
-            )
-            if t >= self._move_s and (settled or t >= self._move_s + c.settle_max_s):
+        pos = np.asarray(m.tcp_pose[:3], dtype=np.float64)
+        fz = -float(m.wrench_base[2])  # robot-on-environment force pushing down (base z up)
+        inside = pos[2] < self.top_z - 0.5 * self.depth_m  # slid in without a touch worth the name
+        if self.phase in (0, 1):
+            if self.phase == 0 and m.time_s >= self.descend_start_s:
                 self._enter(1)
-            return self._position(self._ref)
-        if self.phase == 1:  # descend until touch-down (or until the peg is already inside the bore)
-            self._ref = self._to - [0.0, 0.0, c.descend_speed_mps * t]
-            inside = pos[2] < self.top_z - 0.5 * self.depth_m  # slid in without a touch worth the name
             if fz > c.contact_force_n or inside:
                 self._z_touch = float(pos[2])
                 self._entered = inside
                 self._feel[:] = 0.0
                 self._enter(2)
-                return self._insert(pos)
-            return self._position(self._ref)
-        if self.phase == 2:  # push along the hole axis, compliant sideways
-            if pos[2] < self._z_touch - c.drop_m:
-                self._entered = True
+            else:
+                return Regulation.position()
+        if pos[2] < self._z_touch - c.drop_m:
+            self._entered = True
+        if self.phase == 3:  # slide on the rim towards the hole, bounded by the measured travel
+            travel = float(np.linalg.norm(pos[:2] - self._slide_from))
+            if self._entered or travel >= c.slide_travel_m or self._t_s >= c.slide_max_s:
+                self._z_touch = min(self._z_touch, float(pos[2]))
+                self._feel[:] = 0.0
+                self._enter(2)
+            else:
+                return self._push(c.slide_force_n * self._slide_dir, c.slide_press_n)
+        if self.phase == 2:
             if not self._entered:
-                if t > c.rim_wait_s - c.rim_feel_s:
-                    self._feel += (float(wrench_base[4]), -float(wrench_base[3]))
-                if t >= c.rim_wait_s:
-                    return self._start_search(pos)
-            speed = abs(float(tcp_twist[2]))
+                if self._t_s > c.rim_wait_s - c.rim_feel_s:
+                    self._feel += (float(m.wrench_base[4]), -float(m.wrench_base[3]))
+                if self._t_s >= c.rim_wait_s:
+                    return self._start_slide(m, pos)
+            speed = abs(float(m.tcp_twist[2]))
             self._slow_s = self._slow_s + self.dt_s if speed < c.seat_speed_mps else 0.0
-            if self._entered and self._slow_s >= c.seat_s and pos[2] < self.top_z - 0.5 * self.depth_m:
-                self._ref = pos.copy()
+            if self._entered and self._slow_s >= c.seat_s and inside:
                 self._enter(4)
             else:
-                return self._insert(pos)
-        return self._position(self._ref)
+                return self._push(np.zeros(2), c.insert_force_n)
+        return self._push(np.zeros(2), c.hold_force_n)
 
-    def _position(self, pos: np.ndarray) -> np.ndarray:
-        return pack_command(np.concatenate([pos, DOWN_QUAT]))
+    def _push(self, lateral_base_n: np.ndarray, down_n: float) -> Regulation:
+        """Σ = TCP frame, S = fx fy fz, Ŵ = ``down_n`` along the peg axis + a lateral base-frame (x, y) force.
 
-    def _insert(self, pos: np.ndarray) -> np.ndarray:
-        """Σ = TCP frame (z = peg axis into the hole), S = fx fy fz, Ŵ = push along z only."""
-        self._ref = pos.copy()  # force axes ignore it; a later position phase starts from here
-        return pack_command(
-            np.concatenate([pos, DOWN_QUAT]), selection=_FORCE_XYZ, wrench=self.cfg.insert_force_n * _Z
-        )
+        The peg is held vertical (:data:`DOWN_QUAT`: TCP x = base x, TCP y = −base y, TCP z = −base z)."""
+        wrench = np.array([lateral_base_n[0], -lateral_base_n[1], down_n, 0.0, 0.0, 0.0])
+        return Regulation(np.eye(3), _FORCE_XYZ.copy(), wrench)
 
-    def _start_search(self, pos: np.ndarray) -> np.ndarray:
-        """The peg sits on the flat rim: lift a little and step sideways towards the hole, then descend again.
+    def _start_slide(self, m: Measurement, pos: np.ndarray) -> Regulation:
+        """The peg sits on the flat rim: slide towards the hole, which the averaged F/T torque points away from.
 
         The rim pushes up on the peg's face where it overlaps the rim. The robot-on-environment torque about
         the TCP is τ = r × f with f = (0, 0, −F) at the support's centroid r, so r ∝ (τy, −τx): the hole lies
-        the other way. Without a readable torque the steps go round the touch-down point."""
+        the other way. Without a readable torque the slide goes round the touch-down point."""
         c = self.cfg
         n = float(np.linalg.norm(self._feel))
         steps = max(1, round(c.rim_feel_s / self.dt_s))
         if n / steps >= c.min_torque_nm:
-            direction = -self._feel / n
+            self._slide_dir = -self._feel / n
         else:
-            a = 0.5 * math.pi * self._tries
-            direction = np.array([math.cos(a), math.sin(a)])
-        step = c.search_step_m if self._tries == 0 else c.search_step_min_m
-        self._tries += 1
-        self._from = pos.copy()
-        self._to = np.array([*(pos[:2] + step * direction), pos[2] + c.search_lift_m])
-        self._move_s = c.search_move_s
+            a = 0.5 * math.pi * self._blind_slides
+            self._blind_slides += 1
+            self._slide_dir = np.array([math.cos(a), math.sin(a)])
+        self._slide_from = pos[:2].copy()
         self._enter(3)
-        return self._position(self._from)
+        return self._push(c.slide_force_n * self._slide_dir, c.slide_press_n)
