@@ -1,4 +1,4 @@
-"""FP2's decomposition per task: the camera-only plan + a feedback-only regulator, and the regulation bound."""
+"""FP2's decomposition per task: camera-only plan + feedback-only regulator, and the regulation bound."""
 
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ def _measurements(n: int, rng: np.random.Generator, start: np.ndarray) -> list[M
 
 
 def _holds_sim_objects(obj: object) -> bool:
-    """Whether ``obj``'s attributes (one level, and inside containers) reach the env, the arm or MuJoCo data."""
+    """Whether `obj`'s attributes (one level, and inside containers) reach the env, arm or MuJoCo data."""
     forbidden = (TaskEnv, SimArm, mujoco.MjData, mujoco.MjModel)
     values = list(vars(obj).values())
     for v in values:

@@ -65,7 +65,7 @@ class Measurement:
 
 @dataclass(frozen=True)
 class Regulation:
-    """A regulator's output for one step: Σ relative to the TCP (3, 3), S (6,) in {0, 1}, Ŵ (6,) in Σ (N, N m)."""
+    """A regulator's output for one step: Σ relative to the TCP (3, 3), S (6,) in {0, 1}, Ŵ (6,) in Σ."""
 
     sigma_rel: np.ndarray
     selection: np.ndarray

@@ -291,7 +291,7 @@ class PegRegulator:
         return Regulation(np.eye(3), _FORCE_XYZ.copy(), wrench)
 
     def _start_slide(self, m: Measurement, pos: np.ndarray) -> Regulation:
-        """The peg sits on the flat rim: slide towards the hole, which the averaged F/T torque points away from.
+        """The peg sits on the flat rim: slide towards the hole; the averaged F/T torque points away from it.
 
         The rim pushes up on the peg's face where it overlaps the rim. The robot-on-environment torque about
         the TCP is τ = r × f with f = (0, 0, −F) at the support's centroid r, so r ∝ (τy, −τx): the hole lies
