@@ -149,7 +149,7 @@ def test_expert_seats_the_plug_with_force_along_the_socket_axis(env: InsertEVCha
 def test_pose_replay_stalls_for_lack_of_force(env: InsertEVChargerEnv) -> None:
     demo = run_expert(env, SEED)
     assert demo.success
-    replay = replay_poses(env, SEED, SEED, demo.reached_poses, demo.gripper)
+    replay = replay_poses(env, SEED, SEED, demo.reference_poses, demo.gripper)
     assert not replay.success
     assert replay.reached_contact_phase and replay.failure_category == "insufficient_force"
     state = env.task_state()

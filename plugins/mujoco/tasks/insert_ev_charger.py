@@ -14,12 +14,14 @@ An interference fit would jam stably in MuJoCo (shared/notes/mujoco.md), hence t
 clicked and the plug's face at full depth; a latch that clicked keeps its position (no return spring), so a
 plug pulled back out is "lost contact".
 
-Why force control. Pure impedance (S = 0, default Kp = 1000 N/m) replaying the poses a successful push
-reached stalls: at the latch the remaining travel is ``latch_travel_m`` (≈ 3 N of impedance force against a
-≥ 28 N detent) and the socket may sit a few mm deeper than in the recorded world. The expert pushes along the
-socket axis in force mode and ramps the force past any detent (55 N, within the law's 60 N per-axis
-``max_wrench`` and 80 N ``measured_force_limit_n``), with the lateral axes compliant (force mode, 0 N) so the
-chamfer centres the plug.
+Why force control. The camera-only reference (:class:`~.insert_ev_charger_expert.EVPlan`) runs along the
+nominal axis to ``expert_enter_beyond_m`` past the nominal seat; pure impedance (S = 0, default
+Kp = 1000 N/m) on it stalls at the latch: 1000 N/m × (that overshoot + the latch travel ± the unseen
+``socket_depth_jitter_m``) ≈ 9–17 N against a ≥ 28 N detent. The regulator
+(:class:`~.insert_ev_charger_expert.EVRegulator`) pushes along the socket axis in force mode and ramps the
+force past any detent (55 N, within the law's 60 N per-axis ``max_wrench`` and 80 N
+``measured_force_limit_n``), with the lateral axes compliant (force mode, 0 N) so the chamfer centres the
+plug, and feels the click from the measured depth alone (never the latch state).
 
 Randomisation. Nominal (visible, from ``rng``): socket position, tilt, yaw, detent and sleeve forces' class,
 the start pose. Unobservable (``unobservable_rng``): ±``socket_lateral_jitter_m`` of socket offset across the
@@ -39,9 +41,10 @@ import numpy as np
 
 from fp2.control.frames import axis_angle_to_quat, mat_to_quat, quat_error, quat_mul, quat_to_mat
 from fp2_plugins.mujoco.arm import ToolGeom, ToolSpec
+from fp2_plugins.mujoco.regulation import measure
 from fp2_plugins.mujoco.sim_robot import IKError
 from fp2_plugins.mujoco.task_env import SceneSpec, TaskEnv, TaskEnvConfig
-from fp2_plugins.mujoco.tasks.insert_ev_charger_expert import PHASES, EVChargerExpert
+from fp2_plugins.mujoco.tasks.insert_ev_charger_expert import PHASES, EVPlan, EVRegulator, EVVisibleWorld
 
 __all__ = [
     "DESCRIPTION",
@@ -109,11 +112,13 @@ class InsertEVChargerConfig:
     sleeve_rgba: Rgba = (0.85, 0.55, 0.1, 1.0)
     socket_texture: bool = False  # checker texture on the panel (the "texture" variant)
     texture_rgb2: tuple[float, float, float] = (0.2, 0.3, 0.6)
-    # Expert (a force-feedback teleoperator): speeds, contact threshold, force ramp.
+    # Expert (camera-only plan + force-feedback regulator): speeds, contact threshold, force ramp.
     expert_approach_speed_mps: float = 0.15
     expert_rotation_rate_radps: float = 1.2
     expert_standoff_m: float = 0.03  # pre-insertion point in front of the mouth
+    expert_settle_s: float = 0.3  # the plan waits there this long
     expert_enter_speed_mps: float = 0.04
+    expert_enter_beyond_m: float = 0.01  # the plan's enter ends this far past the nominal seat depth
     expert_contact_force_n: float = 3.0
     expert_push_start_n: float = 8.0
     expert_push_rate_nps: float = 60.0
@@ -127,6 +132,11 @@ class InsertEVChargerConfig:
     expert_wiggle_max_s: float = 1.2
     expert_wiggle_force_n: float = 5.0
     expert_wiggle_period_s: float = 0.4
+    # Seated, felt: >= expert_seat_jump_frac x latch_travel_m deeper since the push passed
+    # expert_seat_break_frac x the nominal detent, then at rest (expert_seat_still_s) under the full push.
+    expert_seat_still_s: float = 0.1
+    expert_seat_break_frac: float = 0.6
+    expert_seat_jump_frac: float = 0.7
     # Success and failure analysis.
     seat_tolerance_m: float = 0.0015
     latch_tolerance_m: float = 0.0005
@@ -332,7 +342,11 @@ class InsertEVChargerEnv(TaskEnv):
         self._socket_geoms = self._socket_geoms[m.geom_contype[self._socket_geoms] > 0]
         self._sleeve_geom = m.geom("sleeve_face").id
         self._plug_geom = m.geom("plug").id
-        self.expert = EVChargerExpert(self.task_config)
+        self._world: EVVisibleWorld | None = None
+        self._plan: EVPlan | None = None
+        self._expert: EVRegulator | None = None
+        self._expert_step = -1
+        self._expert_cmd = np.zeros(26, dtype=np.float32)
         self._init_episode_state()
 
     # ------------------------------------------------------------------ scene and reset
@@ -408,8 +422,20 @@ class InsertEVChargerEnv(TaskEnv):
 
         start_rot = quat_to_mat(axis_angle_to_quat(tilt_axis, tilt_angle)) @ self.socket_rot
         start = pos + self.socket_rot @ np.array([lateral[0], lateral[1], -standoff])
-        self.expert.reset(self.socket_pos_nominal, self.socket_rot)
-        return np.concatenate([start, self._reachable_start_quat(start, start_rot, yaw)])
+        pose = np.concatenate([start, self._reachable_start_quat(start, start_rot, yaw)])
+        self._world = EVVisibleWorld(
+            socket_pos_m=(float(pos[0]), float(pos[1]), float(pos[2])),
+            socket_quat=tuple(float(x) for x in self.socket_quat),
+            detent_force_n=float(detent_nominal),
+            seat_depth_m=float(c.seat_depth_m),
+            latch_travel_m=float(c.latch_travel_m),
+            start_pose=tuple(float(x) for x in pose),
+            dt_s=self.period_s,
+        )
+        self._plan = EVPlan(c, self._world)
+        self._expert = self.make_regulator()
+        self._expert_step = -1
+        return pose
 
     def _reachable_start_quat(self, pos: np.ndarray, rot: np.ndarray, yaw_rad: float) -> np.ndarray:
         """The start orientation, turned part-way towards pointing straight down where the arm's IK (which
@@ -521,15 +547,33 @@ class InsertEVChargerEnv(TaskEnv):
             "detent_force_n": self.detent_force_n,
             "sleeve_friction_n": self.sleeve_friction_n,
             "plug_contact": self._in_contact,
-            "phase": self.expert.phase,
+            "phase": self.expert_phase(),
         }
 
     # ------------------------------------------------------------------ expert
+    def visible_world(self) -> EVVisibleWorld:
+        """The camera-visible part of this world (nominal socket pose, detent class, start pose)."""
+        if self._world is None:
+            raise RuntimeError("InsertEVChargerEnv.visible_world: call reset() first")
+        return self._world
+
+    def make_regulator(self) -> EVRegulator:
+        """A fresh feedback-only regulator built from :meth:`visible_world` alone."""
+        return EVRegulator(self.task_config, self.visible_world())
+
     def expert_action(self) -> np.ndarray:
-        return self.expert.act(self)
+        """The expert's (26,) command: the camera-only plan's pose + the regulator's (Σ, S, Ŵ); one
+        regulator update per env step."""
+        if self._expert is None or self._plan is None:
+            raise RuntimeError("InsertEVChargerEnv.expert_action: call reset() first")
+        if self._expert_step != self._steps:  # calling twice in one step must not advance the state machine
+            self._expert_step = self._steps
+            ref = self._plan.pose(self.episode_time_s)
+            self._expert_cmd = self._expert.act(measure(self), ref).pack(ref)
+        return self._expert_cmd.copy()
 
     def expert_phase(self) -> int:
-        return self.expert.phase
+        return 0 if self._expert is None else self._expert.phase
 
 
 def make_env(
