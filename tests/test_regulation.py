@@ -87,3 +87,17 @@ def test_insert_peg_needs_force_and_the_regulator_reaches_the_bound() -> None:
     assert out["expert_success_rate"] >= 0.75, out
     assert out["regulation_bound_success_rate"] >= 0.75, out
     assert out["replay_success_rate"] <= 0.5, out
+
+
+# Measured with `fp2 sim-check --task T --trials 20 --seed 777`: insert_ev_charger expert 1.0, replay 0.0,
+# bound 1.0 (success rates); wipe_curve 1.0, 0.0, 1.0 (mean completion). One failure in five is allowed.
+BOUND_METRIC = {"insert_ev_charger": "success_rate", "wipe_curve": "mean_score"}
+
+
+@pytest.mark.parametrize("task", sorted(BOUND_METRIC))
+def test_task_needs_force_and_its_regulator_reaches_the_bound(task: str) -> None:
+    key = BOUND_METRIC[task]
+    out = sim_check(task, trials=5, seed=900)
+    assert out[f"expert_{key}"] >= 0.8, out
+    assert out[f"regulation_bound_{key}"] >= 0.8, out
+    assert out[f"replay_{key}"] <= 0.4, out

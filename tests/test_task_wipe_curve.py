@@ -117,7 +117,7 @@ def test_expert_wipes_every_region_in_a_redrawn_world_with_the_force_in_band(env
 def test_pose_replay_fails_for_interaction_reasons(env) -> None:
     demo = run_expert(env, 779)
     assert demo.success
-    replay = replay_poses(env, 779, 779, demo.reached_poses, demo.gripper)
+    replay = replay_poses(env, 779, 779, demo.reference_poses, demo.gripper)
     assert not replay.success and replay.score < 0.5
     assert replay.reached_contact_phase
     assert replay.failure_category in FAILURE_CATEGORIES[1:]  # not a position error

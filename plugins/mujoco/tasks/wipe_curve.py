@@ -13,9 +13,13 @@ bins are. ``score()`` = CR = wiped regions / regions; ``is_success()`` = CR ≥ 
 
 Randomisation: nominal (visible) radius, bump height, position and yaw from ``rng``; then, from
 :meth:`unobservable_rng`, ±``height_dev_m`` of surface height, ±``radius_dev_frac`` of radius, ±1.5 mm of
-position and ±``friction_dev_frac`` of friction. The expert plans on the nominal surface and absorbs the rest
-with force control; replaying its poses with S = 0 presses with ``K·Δh`` (1000 N/m × a few mm) and loses
-contact or wipes with too little force.
+position and ±``friction_dev_frac`` of friction.
+
+Why force control. The expert's reference (:class:`~.wipe_curve_expert.WipePlan`) is camera-only: the nominal
+arc at the nominal height, a function of the visible world and time. Replaying it with S = 0 presses with
+``K·Δh`` (1000 N/m × the few unseen mm, below the band's 5 N) or loses contact. The regulator
+(:class:`~.wipe_curve_expert.WipeRegulator`) makes the normal a force axis from touch-down on, so the unseen
+height never becomes force.
 """
 
 from __future__ import annotations
@@ -30,12 +34,15 @@ import numpy as np
 
 from fp2.control.frames import mat_to_quat
 from fp2_plugins.mujoco.arm import ToolGeom, ToolSpec, sliding_contact_xml, table_xml
+from fp2_plugins.mujoco.regulation import measure
 from fp2_plugins.mujoco.task_env import SceneSpec, TaskEnv, TaskEnvConfig
 from fp2_plugins.mujoco.tasks.wipe_curve_expert import (
     PHASES,
     ArcSurface,
-    WipeExpert,
     WipeExpertConfig,
+    WipePlan,
+    WipeRegulator,
+    WipeVisibleWorld,
     rot_z,
 )
 
@@ -199,7 +206,9 @@ class WipeCurveEnv(TaskEnv):
         self._bin_hi = self._bin_lo + bin_len
         self._path = (float(starts[0]), float(starts[-1] + c.region_length_m))
         self._dt_s = self.config.control_substeps * float(m.opt.timestep)
-        self._expert: WipeExpert | None = None
+        self._world: WipeVisibleWorld | None = None
+        self._plan: WipePlan | None = None
+        self._expert: WipeRegulator | None = None
         self._force_buf = np.zeros(6)
 
     # ------------------------------------------------------------------ scene
@@ -284,7 +293,14 @@ class WipeCurveEnv(TaskEnv):
         self._reset_progress()
         start = self.nominal.point(self._path[0] - c.expert.path_margin_m, 0.0, c.start_height_m)
         start_pose = np.concatenate([start + start_offset, mat_to_quat(rot_z(yaw) @ _DOWN_AT_YAW0)])
-        self._expert = WipeExpert(c.expert, self.nominal, self._path, start_pose, self._dt_s)
+        self._world = WipeVisibleWorld(
+            surface=self.nominal,
+            path_m=self._path,
+            start_pose=tuple(float(x) for x in start_pose),
+            dt_s=self._dt_s,
+        )
+        self._plan = WipePlan(c.expert, self._world)
+        self._expert = self.make_regulator()
         self._expert_cmd: np.ndarray | None = None
         self._expert_step = -1
         return start_pose
@@ -372,12 +388,24 @@ class WipeCurveEnv(TaskEnv):
     def is_success(self) -> bool:
         return self.score() >= self.task_config.success_completion
 
+    def visible_world(self) -> WipeVisibleWorld:
+        """The camera-visible part of this world (nominal surface, path, start pose)."""
+        if self._world is None:
+            raise RuntimeError("WipeCurveEnv.visible_world: call reset() first")
+        return self._world
+
+    def make_regulator(self) -> WipeRegulator:
+        """A fresh feedback-only regulator built from :meth:`visible_world` alone."""
+        return WipeRegulator(self.task_config.expert, self.visible_world())
+
     def expert_action(self) -> np.ndarray:
-        """The force-feedback expert's (26,) command; its state machine advances once per env step."""
-        if self._expert is None:
+        """The expert's (26,) command: the camera-only plan's pose + the regulator's (Σ, S, Ŵ); one
+        regulator update per env step."""
+        if self._expert is None or self._plan is None:
             raise RuntimeError("WipeCurveEnv.expert_action: call reset() first")
         if self._expert_cmd is None or self._expert_step != self._steps:
-            self._expert_cmd = self._expert.act(self.arm.tcp_pose(), self.arm.wrench_tcp())
+            ref = self._plan.pose(self.episode_time_s)
+            self._expert_cmd = self._expert.act(measure(self), ref).pack(ref)
             self._expert_step = self._steps
         return self._expert_cmd.copy()
 
