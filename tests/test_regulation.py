@@ -89,9 +89,10 @@ def test_insert_peg_needs_force_and_the_regulator_reaches_the_bound() -> None:
     assert out["replay_success_rate"] <= 0.5, out
 
 
-# Measured with `fp2 sim-check --task T --trials 20 --seed 777`: insert_ev_charger expert 1.0, replay 0.0,
-# bound 1.0 (success rates); wipe_curve 1.0, 0.0, 1.0 (mean completion). One failure in five is allowed.
-BOUND_METRIC = {"insert_ev_charger": "success_rate", "wipe_curve": "mean_score"}
+# Measured with `fp2 sim-check --task T --trials 20 --seed 777`: insert_ev_charger and flip_box expert 1.0,
+# replay 0.0, bound 1.0 (success rates); wipe_curve 1.0, 0.0, 1.0 (mean completion). One failure in five
+# is allowed.
+BOUND_METRIC = {"flip_box": "success_rate", "insert_ev_charger": "success_rate", "wipe_curve": "mean_score"}
 
 
 @pytest.mark.parametrize("task", sorted(BOUND_METRIC))

@@ -173,8 +173,9 @@ def test_expert_flips_the_box_with_a_turning_force_frame_and_pose_replay_loses_c
     assert z_axes[0][0] > 0.95  # early: pushing along +x
     assert z_axes[1][2] < -0.8  # near tipping: pushing mostly down
     assert max(float(np.linalg.norm(f)) for f in demo.forces_tcp) < env.task_config.excess_force_n
-    # Pose replay of the nominal world's reached poses, in the re-drawn world: an interaction failure.
+    # Replay of the nominal world's commanded (camera-only) reference, in the re-drawn world, with S = 0:
+    # an interaction failure.
     nominal = run_expert(env, seed)
-    replay = replay_poses(env, seed, seed, nominal.reached_poses, nominal.gripper)
+    replay = replay_poses(env, seed, seed, nominal.reference_poses, nominal.gripper)
     assert not replay.success and replay.reached_contact_phase
     assert replay.failure_category in FAILURE_CATEGORIES and replay.failure_category != "position_error"

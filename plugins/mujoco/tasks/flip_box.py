@@ -19,11 +19,13 @@ Randomisation: nominal (visible) box length / width / height, mass class and the
 gap up to ``gap_max_m``, ±``size_dev_m`` of each box dimension, ±``stop_height_dev_m`` of the pivot height,
 ±``friction_dev_frac`` of each pair's friction and ±``mass_dev_frac`` of the mass.
 
-Why pose replay fails: the push that turns the box (up to ~15 N) exists only as the hybrid law's force axis;
-the TCP poses the expert reached lie on the box's surface, so replaying them with S = 0 presses only by the
-impedance lag. The box turns a few degrees, falls behind the reference, and the tip slides off the face
-("lost_contact"), or a box that sits a mm further away is never pressed at all. (Replayed in the very world it
-was recorded in, it fails the same way: the task needs the regulated push, not just the right path.)
+Why force control: the push that turns the box (up to ~15 N) exists only as the hybrid law's force axis,
+and the mm of pivot, gap and size the cameras cannot see would be newtons on that axis in position mode. The
+expert's camera-only reference (:class:`~.flip_box_expert.FlipPlan`) lies on the nominal face; replayed with
+S = 0 it presses only by the impedance lag: the box turns a few degrees, falls behind the reference, and the
+tip slides off the face ("lost_contact"), or a box that sits a mm further away is never pressed at all.
+:class:`~.flip_box_expert.FlipRegulator` pushes along the contact normal in force mode so that the box
+follows the planned tilt.
 
 Success: tilt within ``upright_deg``, tilt rate below ``stable_rate_radps``, and the tool off the box.
 """
@@ -39,14 +41,18 @@ import mujoco
 import numpy as np
 
 from fp2_plugins.mujoco.arm import SceneConfig, pusher_tool, sliding_contact_xml, table_xml
+from fp2_plugins.mujoco.regulation import measure
 from fp2_plugins.mujoco.sim_robot import SimArmConfig
 from fp2_plugins.mujoco.task_env import SceneSpec, TaskEnv, TaskEnvConfig
 from fp2_plugins.mujoco.tasks.flip_box_expert import (
     PHASES,
-    FlipExpert,
     FlipExpertConfig,
     FlipGeometry,
     FlipOutcome,
+    FlipPlan,
+    FlipRegulator,
+    FlipVisibleWorld,
+    pre_contact,
     tilt_of,
     tool_quat,
 )
@@ -183,7 +189,11 @@ class FlipBoxEnv(TaskEnv):
             "box_table": tc.box_table_friction,
         }
         self.geometry: FlipGeometry | None = None
-        self.expert: FlipExpert | None = None
+        self._world: FlipVisibleWorld | None = None
+        self._plan: FlipPlan | None = None
+        self.expert: FlipRegulator | None = None
+        self._expert_step = -1
+        self._expert_cmd = np.zeros(26, dtype=np.float32)
         self.true_state: dict[str, Any] = {}  # the world as drawn, deviations included
         self._force_buf = np.zeros(6)
         self._true_tipping_rad = math.pi / 2
@@ -283,13 +293,28 @@ class FlipBoxEnv(TaskEnv):
             "mass_kg": true_mass,
             "friction": frictions,
         }
-        self.expert = FlipExpert(
-            tc.expert, self.geometry, tc.tip_radius_m, self.config.control_substeps * self.model.opt.timestep
+        g = self.geometry
+        world = FlipVisibleWorld(
+            pivot_m=(float(g.pivot[0]), float(g.pivot[1]), float(g.pivot[2])),
+            length_m=float(length),
+            width_m=float(width),
+            height_m=float(height),
+            stop_height_m=float(tc.stop_height_m),
+            mass_kg=float(mass),
+            contact_height_m=float(contact_h),
+            tip_radius_m=float(tc.tip_radius_m),
+            start_pose=(),
+            dt_s=self.period_s,
         )
-        start = self.expert.pre_contact() + np.array([-0.01, 0.0, tc.start_lift_m]) + start_jitter
-        self.expert.start(start)
+        before = pre_contact(tc.expert, self.geometry, tc.tip_radius_m)
+        start = before + np.array([-0.01, 0.0, tc.start_lift_m]) + start_jitter
+        pose = np.concatenate([start, tool_quat(math.radians(tc.expert.tool_pitch_deg))])
+        self._world = replace(world, start_pose=tuple(float(x) for x in pose))
+        self._plan = FlipPlan(tc.expert, self._world)
+        self.expert = self.make_regulator()
+        self._expert_step = -1
         self._reset_tracking()
-        return np.concatenate([start, tool_quat(math.radians(tc.expert.tool_pitch_deg))])
+        return pose
 
     def _apply_world(
         self,
@@ -359,7 +384,7 @@ class FlipBoxEnv(TaskEnv):
             lost_steps=tc.lost_contact_steps,
         )
         if not self.outcome.reached:
-            dist = float(np.linalg.norm(self.arm.tcp_pose()[:3] - self._require_reset().pre_contact()))
+            dist = float(np.linalg.norm(self.arm.tcp_pose()[:3] - self._require_reset().pre_contact))
             self.outcome.reached = dist < tc.reach_m
 
     def step(self, action: np.ndarray) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
@@ -396,16 +421,31 @@ class FlipBoxEnv(TaskEnv):
         }
 
     # ------------------------------------------------------------------ expert and evaluation
-    def _require_reset(self) -> FlipExpert:
-        if self.expert is None:
+    def _require_reset(self) -> FlipPlan:
+        if self._plan is None or self.expert is None:
             raise RuntimeError(f"{type(self).__name__}: call reset() before asking for the expert")
-        return self.expert
+        return self._plan
+
+    def visible_world(self) -> FlipVisibleWorld:
+        """The camera-visible part of this world (nominal box, stop and pivot, mass class, start pose)."""
+        if self._world is None:
+            raise RuntimeError(f"{type(self).__name__}.visible_world: call reset() first")
+        return self._world
+
+    def make_regulator(self) -> FlipRegulator:
+        """A fresh feedback-only regulator built from :meth:`visible_world` alone."""
+        return FlipRegulator(self.task_config.expert, self.visible_world())
 
     def expert_action(self) -> np.ndarray:
-        expert = self._require_reset()
-        tilt, rate = self.box_tilt()
-        pose = self.arm.tcp_pose()
-        return expert.action(pose[:3], self.arm.tcp_rotation(), self.arm.wrench_base()[:3], tilt, rate)
+        """The expert's (26,) command: the camera-only plan's pose + the regulator's (Σ, S, Ŵ); one
+        regulator update per env step."""
+        plan = self._require_reset()
+        assert self.expert is not None
+        if self._expert_step != self._steps:  # calling twice in one step must not advance the state machine
+            self._expert_step = self._steps
+            ref = plan.pose(self.episode_time_s)
+            self._expert_cmd = self.expert.act(measure(self), ref).pack(ref)
+        return self._expert_cmd.copy()
 
     def expert_phase(self) -> int:
         return 0 if self.expert is None else self.expert.phase
