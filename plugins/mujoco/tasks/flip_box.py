@@ -384,7 +384,7 @@ class FlipBoxEnv(TaskEnv):
             lost_steps=tc.lost_contact_steps,
         )
         if not self.outcome.reached:
-            dist = float(np.linalg.norm(self.arm.tcp_pose()[:3] - self._require_reset().pre_contact))
+            dist = float(np.linalg.norm(self.arm.tcp_pose()[:3] - self._require_reset()[0].pre_contact))
             self.outcome.reached = dist < tc.reach_m
 
     def step(self, action: np.ndarray) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
@@ -421,10 +421,10 @@ class FlipBoxEnv(TaskEnv):
         }
 
     # ------------------------------------------------------------------ expert and evaluation
-    def _require_reset(self) -> FlipPlan:
+    def _require_reset(self) -> tuple[FlipPlan, FlipRegulator]:
         if self._plan is None or self.expert is None:
             raise RuntimeError(f"{type(self).__name__}: call reset() before asking for the expert")
-        return self._plan
+        return self._plan, self.expert
 
     def visible_world(self) -> FlipVisibleWorld:
         """The camera-visible part of this world (nominal box, stop and pivot, mass class, start pose)."""
@@ -439,12 +439,11 @@ class FlipBoxEnv(TaskEnv):
     def expert_action(self) -> np.ndarray:
         """The expert's (26,) command: the camera-only plan's pose + the regulator's (Σ, S, Ŵ); one
         regulator update per env step."""
-        plan = self._require_reset()
-        assert self.expert is not None
+        plan, regulator = self._require_reset()
         if self._expert_step != self._steps:  # calling twice in one step must not advance the state machine
             self._expert_step = self._steps
             ref = plan.pose(self.episode_time_s)
-            self._expert_cmd = self.expert.act(measure(self), ref).pack(ref)
+            self._expert_cmd = regulator.act(measure(self), ref).pack(ref)
         return self._expert_cmd.copy()
 
     def expert_phase(self) -> int:
