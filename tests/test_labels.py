@@ -547,11 +547,14 @@ NORMAL_ANGLE_LIMIT_DEG: dict[str, float] = {}
 
 @pytest.mark.parametrize("task", SIM_TASKS)
 def test_recovered_labels_agree_with_each_sim_expert(task: str) -> None:
-    """The acceptance numbers: mask agreement ≥ 0.85 and median normal error ≤ 10° per task."""
-    out = evaluate_against_expert(_expert_episodes(task, range(300, 303)), TASK_LABEL_CONFIGS[task])
-    assert out["mask_steps"] > 50 and out["contact_steps"] > 50
-    assert out["mask_agreement"] >= 0.85, out
-    assert out["normal_angle_deg_median"] <= NORMAL_ANGLE_LIMIT_DEG.get(task, 10.0), out
+    """The acceptance numbers (mask agreement ≥ 0.85, median normal error ≤ 10° per task), held with a margin
+    of three standard errors of the per-episode values over 10 episodes: contact outcomes differ slightly
+    between CPUs, so a figure pinned to a few seeds passes on one machine and fails on the next."""
+    out = evaluate_against_expert(_expert_episodes(task, range(300, 310)), TASK_LABEL_CONFIGS[task])
+    assert out["mask_steps"] > 150 and out["contact_steps"] > 150
+    assert out["mask_agreement"] - 3 * out["mask_agreement_se"] >= 0.85, out
+    limit = NORMAL_ANGLE_LIMIT_DEG.get(task, 10.0)
+    assert out["normal_angle_deg_median"] + 3 * out["normal_angle_deg_median_se"] <= limit, out
 
 
 def test_pivot_normal_removes_drag_along_the_rotation_axis() -> None:

@@ -87,7 +87,10 @@ def run_pipeline(config: PipelineConfig, out: str | Path, *, log: Any = print) -
     if not _done(out / "s1_adapt", "fp2_adapted.json"):
         log("[pipeline] stage 1: adapt (LoRA)")
         cfg = AdaptConfig(lora_rank=16, train=TrainConfig(steps=config.adapt_steps, batch_size=32, lr=1e-3))
-        adapt_backend(config.backend, base, task_demos, out / "s1_adapt", config=cfg, tiny=base is None)
+        # Without a base, lerobot-backed backends build tiny (full size cannot train on 2 CPU cores); the
+        # privileged oracle trains nothing and is built at its default size.
+        tiny = base is None and config.backend != "oracle"
+        adapt_backend(config.backend, base, task_demos, out / "s1_adapt", config=cfg, tiny=tiny)
     if not _done(out / "s2_compressor", "report.json"):
         log("[pipeline] stage 2: compressor")
         cfg = CompressorStageConfig(train=TrainConfig(steps=config.compressor_steps, batch_size=32, lr=1e-3))

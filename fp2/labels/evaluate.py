@@ -104,7 +104,9 @@ def evaluate_against_expert(episodes: list[EpisodeArrays], config: LabelConfig) 
     """Recover labels for each expert episode and score them against ``expert.mask`` / ``expert.frame``.
 
     Returns ``{"mask_agreement", "normal_angle_deg_median", "steps", "mask_steps", "contact_steps",
-    "episodes"}``: the two pooled metrics, all steps, the steps counted by each metric, episodes.
+    "episodes"}``: the two pooled metrics, all steps, the steps counted by each metric, episodes; plus for
+    each metric ``<key>_se`` (standard error of the per-episode values) and ``<key>_min_episode`` (the worst
+    episode: lowest agreement, largest median angle).
     """
     if not episodes:
         raise LabelError("evaluate_against_expert: no episodes given")
@@ -113,6 +115,18 @@ def evaluate_against_expert(episodes: list[EpisodeArrays], config: LabelConfig) 
         rec = recover_episode(ep, config, lead=False)
         counts.append(_counts(rec, ep[EXPERT_MASK_KEY], ep[EXPERT_FRAME_KEY]))
     out: dict[str, float] = dict(_summary(counts))
+    # The spread over episodes (standard errors of the per-episode values), so a threshold on the pooled
+    # figure can keep a known margin: sim contact outcomes differ slightly between CPUs.
+    per_ep = [_summary([c]) for c in counts]
+    for key in ("mask_agreement", "normal_angle_deg_median"):
+        values = np.array([p[key] for p in per_ep], dtype=np.float64)
+        values = values[np.isfinite(values)]
+        out[f"{key}_se"] = (
+            float(values.std(ddof=1) / np.sqrt(len(values))) if len(values) > 1 else float("nan")
+        )
+        out[f"{key}_min_episode"] = (
+            float(values.min() if key == "mask_agreement" else values.max()) if len(values) else float("nan")
+        )
     out["steps"] = sum(ep.length for ep in episodes)
     out["mask_steps"] = sum(c.mask_steps for c in counts)
     out["contact_steps"] = sum(len(c.normal_angles_deg) for c in counts)

@@ -38,9 +38,12 @@ class TaskEnvRobot:
         self._terminated = False
         self._truncated = False
         self.steps = 0
+        self._seed: int | None = None
+        self._camera_plan: Any = None
 
     # ------------------------------------------------------------------ protocol
     def reset(self, seed: int | None = None) -> RobotState:
+        self._seed, self._camera_plan = seed, None
         self._obs, self._info = self.env.reset(seed=seed)
         self._t0 = float(self._info.get("sim_time_s", 0.0))
         self._terminated = self._truncated = False
@@ -69,6 +72,18 @@ class TaskEnvRobot:
             else:
                 out[cam] = self._task.arm.render(cam)
         return out
+
+    def privileged_observation(self, time_s: float) -> dict[str, Any]:
+        """Sim-only, for the privileged ``oracle`` backend: this world's camera-only reference
+        (:class:`fp2_plugins.mujoco.camera_plan.CameraPlan`, recorded once per episode in a twin world)
+        and the observation time (s since reset)."""
+        if self._seed is None:
+            raise RuntimeError("TaskEnvRobot.privileged_observation: reset(seed) with a seed first")
+        if self._camera_plan is None:
+            from fp2_plugins.mujoco.camera_plan import record_camera_plan
+
+            self._camera_plan = record_camera_plan(self._task, self._seed)
+        return {"privileged.camera_plan": self._camera_plan, "privileged.time_s": float(time_s)}
 
     def send(self, command: RobotCommand) -> None:
         action = self._pack(

@@ -23,7 +23,7 @@ ChunkAlignment = Literal["dtw", "latency_drop"]
 """``dtw``: :func:`fp2.control.alignment.align_chunk` (waypoint dropout by open-end DTW + the inference
 latency). ``latency_drop``: drop ``ceil(latency / chunk period)`` waypoints (the Force Policy's fast path)."""
 
-BACKEND_LATENCY_S: dict[str, float] = {"toy": 0.1}
+BACKEND_LATENCY_S: dict[str, float] = {"toy": 0.1, "oracle": 0.1}
 """Simulated RFM + ψ latency per backend name (sim-time mode) when ``rfm_latency_s`` is None. Set
 ``rfm_latency_s`` to the latency measured on the deployment machine (``fp2 bench``) for other backends."""
 DEFAULT_RFM_LATENCY_S = 0.2

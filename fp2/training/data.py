@@ -84,8 +84,9 @@ def interpolate_actions(
 
 class ChunkDataset(torch.utils.data.Dataset):
     """Frames of one or more datasets as backend batches: ``observation.images.<cam>`` (3, H, W) float in
-    [0, 1], ``observation.state`` (8,), ``task``, ``action`` (H_a, 8), ``action_is_pad`` (H_a,) and, when
-    present, ``observation.wrench`` (6,). ``stride`` subsamples frames (e.g. 25 = the 2 Hz RFM rate)."""
+    [0, 1], ``observation.state`` (8,), ``task``, ``action`` (H_a, 8), ``action_is_pad`` (H_a,),
+    ``timestamp`` (s since the episode started) and, when present, ``observation.wrench`` (6,). ``stride``
+    subsamples frames (e.g. 25 = the 2 Hz RFM rate)."""
 
     def __init__(
         self,
@@ -125,6 +126,7 @@ class ChunkDataset(torch.utils.data.Dataset):
             "observation.state": torch.from_numpy(ep["observation.state"][t]),
             "action": torch.from_numpy(chunk),
             "action_is_pad": torch.from_numpy(pad),
+            "timestamp": torch.tensor(t / ds.fps, dtype=torch.float32),
             "task": ep.task,
         }
         if "observation.wrench" in ep.arrays:

@@ -108,6 +108,8 @@ def adapt_backend(
     spec = get_plugin_manager().backend(backend_name)
     torch.manual_seed(config.train.seed)
     backend = spec.factory(checkpoint=None if base is None else str(base), tiny=tiny)
+    if not getattr(backend, "trainable", True):  # e.g. the privileged oracle: nothing to adapt
+        return _save_untrained(backend_name, backend, datasets, out)
     data = _chunk_dataset(backend, datasets)
     if base is None:
         _fit_normalization(backend, data, seed=config.train.seed)
@@ -142,6 +144,30 @@ def adapt_backend(
             "base": base_ref,
             "mode": kind,
             "lora_rank": None if config.full else config.lora_rank,
+            "datasets": _paths(datasets),
+            "result": _summary(result),
+        }
+        _write_summary(tmp / ADAPTED_FILE, header)
+    return result
+
+
+def _save_untrained(
+    backend_name: str,
+    backend: RFMBackend,
+    datasets: Sequence[str | os.PathLike[str]],
+    out: str | os.PathLike[str],
+) -> TrainResult:
+    """Stage 1 for a backend with ``trainable = False``: its weights as they are, marked ``untrained``."""
+    result = TrainResult(steps=0)
+    with atomic_directory(Path(out)) as tmp:
+        backend.save(tmp / "weights")
+        header = {
+            "type": ADAPTED_TYPE,
+            "fp2_version": __version__,
+            "backend": backend_name,
+            "base": None,
+            "mode": "untrained",
+            "lora_rank": None,
             "datasets": _paths(datasets),
             "result": _summary(result),
         }

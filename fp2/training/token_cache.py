@@ -44,8 +44,12 @@ def build_token_cache(
     """Run ``backend.infer`` on every ``stride``-th frame (25 = 2 Hz at 50 fps) and cache its outputs."""
     from fp2.training.data import ChunkDataset
 
-    frames = ChunkDataset(
-        datasets, cameras=backend.camera_names, chunk_length=1, action_period_s=1.0, stride=stride
+    frames = ChunkDataset(  # the backend's own chunk rides along (the privileged oracle reads it)
+        datasets,
+        cameras=backend.camera_names,
+        chunk_length=backend.chunk_length,
+        action_period_s=backend.action_period_s,
+        stride=stride,
     )
     target = Path(out)
     with atomic_directory(target) as tmp:

@@ -30,8 +30,10 @@ def record_demos(
     """Write ``episodes`` successful expert episodes (seeds ``seed``, ``seed + 1``, ...) to ``out``.
 
     Like a teleoperator, failed attempts are discarded and the next seed is tried, up to
-    ``max_attempts_factor × episodes`` attempts. ``action`` is the TCP pose actually reached at the next
-    step (+ gripper command), as a pose-recording teleoperation rig stores it.
+    ``max_attempts_factor × episodes`` attempts. ``action`` is the expert's *commanded* reference pose
+    (+ gripper command), as lerobot records a leader arm's command: the camera-only plan, so the RFM's
+    training target carries no motion that depends on the world's unobservable part (the compliant
+    millimetres the force axes absorbed show up in ``observation.state``, not in ``action``).
     """
     from fp2_plugins.mujoco.tasks import make_task_env, task_module
 
@@ -56,7 +58,7 @@ def record_demos(
                         "observation.state": obs["agent_pos"],
                         "observation.wrench": obs["wrench"],
                         "observation.twist": rec.twist_tcp,
-                        "action": np.concatenate([rec.reached_pose, [rec.gripper]]),
+                        "action": np.concatenate([rec.command[:7], [rec.gripper]]),
                         "task": instruction,
                         **expert_label_features(rec.command, rec.phase),
                     }

@@ -66,11 +66,17 @@ def task_module(name: str) -> ModuleType:
 def make_task_env(
     name: str, config_overrides: Sequence[str] = (), variant: str | None = None, **env_kwargs: Any
 ) -> Any:
-    """Build task ``name`` with ``k=v`` overrides of its config and an optional held-out variant."""
+    """Build task ``name`` with ``k=v`` overrides of its config and an optional held-out variant.
+
+    The env's ``make_twin()`` builds another env of the same task and config without cameras (the
+    privileged camera plan runs the expert there)."""
     module = task_module(name)
     if variant is not None and variant not in module.VARIANTS:
         raise ValueError(f"variant {variant!r} of task {name!r}: expected one of {sorted(module.VARIANTS)}")
-    return module.make_env(tuple(config_overrides), variant, **env_kwargs)
+    env = module.make_env(tuple(config_overrides), variant, **env_kwargs)
+    twin_kwargs = {**env_kwargs, "render_images": False}
+    env.make_twin = lambda: make_task_env(name, config_overrides, variant, **twin_kwargs)
+    return env
 
 
 def configure_task[C](

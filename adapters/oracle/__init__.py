@@ -1,0 +1,1 @@
+"""The privileged ``oracle`` backend: the camera-only plan of a sim world as chunks (diagnostics only)."""
