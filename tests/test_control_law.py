@@ -262,3 +262,17 @@ def test_measured_force_limit_backs_off_position_mode() -> None:
         fz.append(arm.wrench_tcp()[2])
     assert max(fz) < 20.0 * 1.1, fz
     assert fz[-1] == pytest.approx(20.0, abs=1.0)
+
+
+def test_fixed_order_products_match_numpy() -> None:
+    """The BLAS-free products the sim uses (same bits on every CPU) agree with numpy's to rounding."""
+    from fp2.control.fixed_order import matmul, matvec, solve_spd
+
+    rng = np.random.default_rng(3)
+    a, b, x = rng.normal(size=(6, 7)), rng.normal(size=(7, 5)), rng.normal(size=7)
+    np.testing.assert_allclose(matmul(a, b), a @ b, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(matvec(a, x), a @ x, rtol=0, atol=1e-12)
+    spd = a @ a.T + 0.1 * np.eye(6)
+    rhs = rng.normal(size=(6, 3))
+    np.testing.assert_allclose(solve_spd(spd, rhs), np.linalg.solve(spd, rhs), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(solve_spd(spd, rhs[:, 0]), np.linalg.solve(spd, rhs[:, 0]), rtol=0, atol=1e-9)

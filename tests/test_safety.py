@@ -60,8 +60,12 @@ def in_force_mode(layer: SafetyLayer) -> Clock:
     return clock
 
 
+# Tests that pin Ŵ right after an axis switches to force run without the rate limit (tested on its own).
+NO_RAMP = {"max_force_rate_nps": 1e9, "max_torque_rate_nmps": 1e9}
+
+
 def test_nominal_command_after_debounce_and_contact() -> None:
-    clock = Clock(SafetyLayer())
+    clock = Clock(SafetyLayer(SafetyConfig(**NO_RAMP)))
     outs = [clock.step(policy(), reading(force=(0, 0, 5.0))) for _ in range(4)]
     assert [o.selection[2] for o, _ in outs] == [0.0, 0.0, 1.0, 1.0]
     assert kinds(outs[0][1]) == ["mask_debounced"] and kinds(outs[2][1]) == ["mask_switched"]
@@ -73,7 +77,7 @@ def test_nominal_command_after_debounce_and_contact() -> None:
 
 
 def test_ten_times_limit_wrench_is_clamped() -> None:
-    cfg = SafetyConfig()
+    cfg = SafetyConfig(**NO_RAMP)
     clock = in_force_mode(SafetyLayer(cfg))
     huge = 10.0 * np.asarray(cfg.max_wrench)
     for _ in range(cfg.mask_on_steps):  # all six axes force-controlled
@@ -90,6 +94,21 @@ def test_ten_times_limit_wrench_is_clamped() -> None:
 
 def _switches(sel: np.ndarray) -> int:
     return int(np.abs(np.diff(sel)).sum())
+
+
+def test_wrench_growth_is_rate_limited_and_drops_at_once() -> None:
+    """A step in Ŵ (π_F switching on, an overdrive) becomes a max_force_rate_nps ramp; a drop is immediate."""
+    cfg = SafetyConfig()
+    clock = in_force_mode(SafetyLayer(cfg))
+    forces = [clock.step(policy(wrench=(0, 0, 40.0, 0, 0, 0)), reading(force=(0, 0, 5.0)))[0].wrench_des[2]]
+    for _ in range(20):
+        forces.append(
+            clock.step(policy(wrench=(0, 0, 40.0, 0, 0, 0)), reading(force=(0, 0, 5.0)))[0].wrench_des[2]
+        )
+    steps = np.diff(forces)
+    assert steps.max() <= cfg.max_force_rate_nps * DT + 1e-9 and forces[-1] == pytest.approx(40.0)
+    cmd, _ = clock.step(policy(wrench=(0, 0, 2.0, 0, 0, 0)), reading(force=(0, 0, 5.0)))
+    assert cmd.wrench_des[2] == pytest.approx(2.0)
 
 
 def test_hysteresis_no_chatter_near_half() -> None:
@@ -124,7 +143,7 @@ def test_mask_needs_n_on_and_m_off_steps() -> None:
 
 
 def test_contact_gate_approach_in_position_mode() -> None:
-    cfg = SafetyConfig()
+    cfg = SafetyConfig(**NO_RAMP)
     clock = Clock(SafetyLayer(cfg))
     for _ in range(10):  # approaching: π_F already asks for force, nothing touches yet
         cmd, events = clock.step(policy(prob=[0, 0, 1.0, 0, 0, 0]), reading(force=(0, 0, 0.5)))
@@ -140,14 +159,14 @@ def test_contact_gate_approach_in_position_mode() -> None:
         for _ in range(cfg.contact_release_steps)
     ]
     assert sel == [1.0] * (cfg.contact_release_steps - 1) + [0.0]
-    ungated = Clock(SafetyLayer(SafetyConfig(require_contact=False)))
+    ungated = Clock(SafetyLayer(SafetyConfig(require_contact=False, **NO_RAMP)))
     for _ in range(3):
         cmd, _ = ungated.step(policy(), reading())
     assert cmd.selection[2] == 1.0
 
 
 def test_watchdog_scales_then_trips_and_retreats() -> None:
-    cfg = SafetyConfig()
+    cfg = SafetyConfig(**NO_RAMP)
     layer = SafetyLayer(cfg)
     clock = in_force_mode(layer)
     cmd, events = clock.step(policy(), reading(force=(0, 0, 70.0)))  # half way between soft 60 and hard 80
@@ -333,7 +352,7 @@ def test_reads_law_arm_state_and_force_policy_output() -> None:
     )
     cmd = PolicyCommand.from_force_policy_output(out)
     assert cmd.selection[2] == pytest.approx(torch.sigmoid(torch.tensor(5.0)).item())
-    clock = Clock(SafetyLayer())
+    clock = Clock(SafetyLayer(SafetyConfig(**NO_RAMP)))
     for _ in range(3):
         safe, _ = clock.step(cmd, state)
     assert safe.selection[2] == 1.0 and safe.wrench_des[2] == pytest.approx(10.0)

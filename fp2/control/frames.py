@@ -8,6 +8,8 @@ TCP_POSE_QUAT_GRIPPER`); rotation matrices ``R`` map frame coordinates to parent
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -15,7 +17,9 @@ def _as_quat(q: np.ndarray, name: str) -> np.ndarray:
     q = np.asarray(q, dtype=np.float64)
     if q.shape != (4,):
         raise ValueError(f"{name}: expected a (4,) quaternion (w, x, y, z), got shape {q.shape}")
-    n = float(np.linalg.norm(q))
+    # A fixed-order sum, not np.linalg.norm (BLAS ddot: its rounding differs between CPUs; see
+    # fp2.control.fixed_order): the command's quaternion is normalised every step.
+    n = math.sqrt(float(q[0]) ** 2 + float(q[1]) ** 2 + float(q[2]) ** 2 + float(q[3]) ** 2)
     if not np.isfinite(n) or n < 1e-9:
         raise ValueError(f"{name}: quaternion {q} has no direction (norm {n})")
     return q / n

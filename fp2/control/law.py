@@ -220,7 +220,17 @@ def _law_kernel(
     """One tick. ``gains`` (9, 6) rows: Kp, Kd, Kf, Ki·dt, Df, v_max, Ds, integral_limit, max_wrench;
     ``scalars``: max |f|, max |t|, measured |f| limit, measured |t| limit, integral decay per tick, λ, Kn, Dn.
     Writes ``integral`` (6,), ``task_wrench_base`` (6,) and ``tau`` (n,) in place."""
-    sb = tcp_rot @ sigma_rel  # Σ → base
+    # Every product below is an explicit loop, not BLAS: OpenBLAS picks its kernels by CPU (measured: the
+    # same expert episodes end differently under its Sandybridge and Haswell kernels), and a fixed summation
+    # order makes the law give the same bits on every x86-64 machine, compiled (no fastmath) or not.
+    n = q.shape[0]
+    sb = np.zeros((3, 3))  # Σ → base: tcp_rot @ sigma_rel
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += tcp_rot[i, k] * sigma_rel[k, j]
+            sb[i, j] = acc
     # Stack base-frame 3-vectors as rows and rotate them into Σ with one product: rows @ sb = (sbᵀ x)ᵀ.
     rows = np.empty((8, 3))
     rows[0] = pos_ref - tcp_pos
@@ -238,10 +248,20 @@ def _law_kernel(
     rows[1, 0] = ex * k
     rows[1, 1] = ey * k
     rows[1, 2] = ez * k
-    rows[2:4] = (jac @ dq).reshape(2, 3)
+    for i in range(6):  # measured twist J q̇
+        acc = 0.0
+        for j in range(n):
+            acc += jac[i, j] * dq[j]
+        rows[2 + i // 3, i % 3] = acc
     rows[4:6] = twist_ref.reshape(2, 3)
     rows[6:8] = wrench_base.reshape(2, 3)
-    y = (rows @ sb).reshape(24)
+    y = np.zeros(24)  # (rows @ sb) flattened
+    for r in range(8):
+        for c in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += rows[r, k] * sb[k, c]
+            y[3 * r + c] = acc
     e_s = y[0:6]
     v_s = y[6:12]
     vref_s = y[12:18]
@@ -289,14 +309,44 @@ def _law_kernel(
         f[0:3] *= f_cap / fc
     if tc > t_cap:
         f[3:6] *= t_cap / tc
-    task_wrench_base[:] = (f.reshape(2, 3) @ sb.T).reshape(6)
+    for b in range(2):  # back to the base frame: sb @ f
+        for i in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += sb[i, k] * f[3 * b + k]
+            task_wrench_base[3 * b + i] = acc
     # Null-space posture torque, projected with the dynamically consistent projector.
     tau0 = scalars[6] * (posture - q) - scalars[7] * dq
-    lam_inv = jac_minv @ jac.T
+    # h = Λ J M⁻¹ τ0 with Λ⁻¹ = J M⁻¹ Jᵀ + λ I (symmetric positive definite): a Cholesky solve.
+    chol = np.zeros((6, 6))
+    h = np.zeros(6)
     for i in range(6):
-        lam_inv[i, i] += scalars[5]
-    h = np.linalg.solve(lam_inv, jac_minv @ tau0)
-    tau[:] = jac.T @ (task_wrench_base - h) + tau0 + bias
+        acc = 0.0
+        for j in range(n):
+            acc += jac_minv[i, j] * tau0[j]
+        h[i] = acc
+        for j in range(i + 1):
+            acc = scalars[5] if i == j else 0.0
+            for k in range(n):
+                acc += jac_minv[i, k] * jac[j, k]
+            for k in range(j):
+                acc -= chol[i, k] * chol[j, k]
+            chol[i, j] = math.sqrt(acc) if i == j else acc / chol[j, j]
+    for i in range(6):  # forward: L u = rhs
+        acc = h[i]
+        for k in range(i):
+            acc -= chol[i, k] * h[k]
+        h[i] = acc / chol[i, i]
+    for i in range(5, -1, -1):  # backward: Lᵀ h = u
+        acc = h[i]
+        for k in range(i + 1, 6):
+            acc -= chol[k, i] * h[k]
+        h[i] = acc / chol[i, i]
+    for j in range(n):  # τ = Jᵀ (F − h) + τ0 + bias
+        acc = 0.0
+        for i in range(6):
+            acc += jac[i, j] * (task_wrench_base[i] - h[i])
+        tau[j] = acc + tau0[j] + bias[j]
 
 
 def using_numba() -> bool:

@@ -71,6 +71,10 @@ class SafetyConfig:
     max_wrench: Vec6 = (50.0, 50.0, 50.0, 5.0, 5.0, 5.0)  # |Ŵ_i| bound, N and N m
     max_force_norm_n: float = 60.0
     max_torque_norm_nm: float = 6.0
+    # |Ŵ| may grow by at most this per second (it may drop at once): a commanded force step — π_F switching
+    # on, an overdrive — becomes a ramp the force loop follows without overshooting the clamp.
+    max_force_rate_nps: float = 150.0
+    max_torque_rate_nmps: float = 15.0
     mask_on_threshold: float = 0.6
     mask_off_threshold: float = 0.4
     mask_on_steps: int = 3  # consecutive 50 Hz steps above the on-threshold before an axis turns force
@@ -127,6 +131,8 @@ class SafetyConfig:
         for name in ("stale_stiffness_scale", "degraded_stiffness_scale"):
             if not 0 < getattr(self, name) <= 1:
                 raise ValueError(f"SafetyConfig.{name}={getattr(self, name)}: expected (0, 1]")
+        if not (self.max_force_rate_nps > 0 and self.max_torque_rate_nmps > 0):
+            raise ValueError("SafetyConfig: expected max_force_rate_nps > 0 and max_torque_rate_nmps > 0")
         if not 0 < self.frame_orthonormal_tol < self.frame_fallback_tol:
             raise ValueError("SafetyConfig: expected 0 < frame_orthonormal_tol < frame_fallback_tol")
 
@@ -240,6 +246,8 @@ class SafetyLayer:
         self._trip_release = np.zeros(2, dtype=np.int64)
         self._retreat_dir = np.zeros(3)
         self._retreat_m = 0.0
+        self._last_w: np.ndarray | None = None  # the last output Ŵ and its time, for the rate limit
+        self._last_w_s = 0.0
         self._last_context_s: float | None = None
         self._stale = False
         self._last_sigma = np.eye(3)
@@ -371,14 +379,19 @@ class SafetyLayer:
         sel = self._debounce(prob, events, now_s)
         w = self._clamp(w_hat, events, now_s)
         sel = self._contact_gate(sel, float(np.linalg.norm(wrench[:3])), events, now_s)
-        w = np.where(sel > 0.5, w, 0.0)
+        w = self._rate_limit(np.where(sel > 0.5, w, 0.0), now_s)
         sel, w, offset, hold = self._watchdog(sel, w, wrench, quat, sigma, events, now_s)
+        self._last_w, self._last_w_s = w.copy(), now_s
         if hold or self._tripped.any():
             mode = "watchdog" if mode == "nominal" else mode
         stiff = c.stale_stiffness_scale if mode == "stale" else 1.0
         if mode == "bad_policy":
             stiff = c.degraded_stiffness_scale
-        return SafeCommand(sigma.copy(), sel, w, stiff, hold or mode == "stale", offset, mode)
+        # Without a usable π_F output (or context) the reference is held where it is: on axes that were
+        # force-controlled it sits at the measured position, so impedance relaxes the contact instead of
+        # returning the reference to a trajectory that may lie inside the surface.
+        hold = hold or mode in ("stale", "bad_policy")
+        return SafeCommand(sigma.copy(), sel, w, stiff, hold, offset, mode)
 
     def _check_frame(self, m: np.ndarray, events: list, now_s: float) -> np.ndarray:
         c = self.config
@@ -437,6 +450,21 @@ class SafetyLayer:
                 now_s,
             )
         return w
+
+    def _rate_limit(self, w: np.ndarray, now_s: float) -> np.ndarray:
+        """Ŵ (6,) with the growth of its force and torque norms limited since the last step's output."""
+        c = self.config
+        prev = self._last_w
+        if prev is None:
+            prev, dt = np.zeros(6), 0.0
+        else:
+            dt = min(max(now_s - self._last_w_s, 0.0), 0.1)
+        out = w.copy()
+        for sl, rate in ((slice(0, 3), c.max_force_rate_nps), (slice(3, 6), c.max_torque_rate_nmps)):
+            n, allowed = float(np.linalg.norm(w[sl])), float(np.linalg.norm(prev[sl])) + rate * dt
+            if n > allowed:
+                out[sl] *= allowed / n
+        return out
 
     def _contact_gate(self, sel: np.ndarray, force_n: float, events: list, now_s: float) -> np.ndarray:
         c = self.config

@@ -67,11 +67,18 @@ def _ft_kernel(
         gx -= mass_kg * (proper_acc[0] + gravity[0])
         gy -= mass_kg * (proper_acc[1] + gravity[1])
         gz -= mass_kg * (proper_acc[2] + gravity[2])
-    f = r_site @ f_site
+    # Products as explicit loops (no BLAS: its kernels, and so the bits, differ between CPUs; see the law).
+    f = np.zeros(3)
+    t = np.zeros(3)
+    for i in range(3):
+        af, at = 0.0, 0.0
+        for k in range(3):
+            af += r_site[i, k] * f_site[k]
+            at += r_site[i, k] * t_site[k]
+        f[i], t[i] = af, at
     f[0] += gx
     f[1] += gy
     f[2] += gz
-    t = r_site @ t_site
     cx, cy, cz = com[0] - p_site[0], com[1] - p_site[1], com[2] - p_site[2]
     t[0] += cy * gz - cz * gy
     t[1] += cz * gx - cx * gz
@@ -83,8 +90,12 @@ def _ft_kernel(
     raw_base[0:3] = f
     raw_base[3:6] = t
     filt_base += alpha * (raw_base - filt_base)
-    filt_tcp[0:3] = r_tcp.T @ filt_base[0:3]
-    filt_tcp[3:6] = r_tcp.T @ filt_base[3:6]
+    for b in range(2):
+        for i in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += r_tcp[k, i] * filt_base[3 * b + k]
+            filt_tcp[3 * b + i] = acc
 
 
 _BODY = int(mujoco.mjtObj.mjOBJ_BODY)

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from fp2.control.fixed_order import matmul, matvec, solve_spd
 from fp2.control.frames import mat_to_quat, quat_error
 from fp2.control.law import ArmState, HybridCommand, HybridForcePositionLaw, HybridLawConfig
 from fp2_plugins.mujoco.arm import (
@@ -158,11 +159,12 @@ class SimArm:
             if np.linalg.norm(err[:3]) < tol_m and np.linalg.norm(err[3:]) < tol_rad:
                 return q
             mujoco.mj_jacSite(m, d, jac[:3], jac[3:], self.idx.tcp_site)
-            j = jac[:, :N_ARM_JOINTS]
-            jjt = j @ j.T + 1e-4 * np.eye(6)
-            dq = j.T @ np.linalg.solve(jjt, err)
-            null = np.eye(N_ARM_JOINTS) - j.T @ np.linalg.solve(jjt, j)
-            dq += null @ (0.1 * (home - q))
+            j = np.ascontiguousarray(jac[:, :N_ARM_JOINTS])
+            jt = np.ascontiguousarray(j.T)
+            jjt = matmul(j, jt) + 1e-4 * np.eye(6)  # fixed-order products: the same bits on every CPU
+            dq = matvec(jt, solve_spd(jjt, err))
+            null = np.eye(N_ARM_JOINTS) - matmul(jt, solve_spd(jjt, j))
+            dq += matvec(null, 0.1 * (home - q))
             q = np.clip(q + np.clip(dq, -0.2, 0.2), lo, hi)
         raise IKError(
             f"IK did not reach pos={target_p.tolist()} quat={target_q.tolist()}: residual "
@@ -267,7 +269,7 @@ class SimArm:
         """(6,) TCP linear (m/s) and angular (rad/s) velocity, base frame, at the current state."""
         jac = np.zeros((6, self.model.nv))
         mujoco.mj_jacSite(self.model, self.data, jac[:3], jac[3:], self.idx.tcp_site)
-        return jac @ self.data.qvel
+        return matvec(jac, self.data.qvel)
 
     def wrench_tcp(self) -> np.ndarray:
         """(6,) filtered robot-on-environment wrench about the TCP, TCP frame (N, N m)."""
