@@ -14,6 +14,7 @@ must not run its backbone twice to produce chunk and tokens.
 from __future__ import annotations
 
 import abc
+import math
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -63,6 +64,8 @@ class RFMOutput:
         action_period_s: seconds between consecutive chunk entries (e.g. 1/15 s).
         tokens: ``(B, S, D)`` contextual tokens (e.g. the VLM prefix hidden states).
         token_mask: ``(B, S)`` bool, True where a token is valid (not padding).
+        action_start_s: time of ``actions[:, 0]`` after the observation (s), when the backend knows its
+            chunks' timing; None: unknown (the runtime's alignment then places the chunk by DTW alone).
     """
 
     actions: torch.Tensor
@@ -71,6 +74,7 @@ class RFMOutput:
     token_mask: torch.Tensor
     _action_latent: torch.Tensor | None = field(default=None, repr=False)
     backend: str = ""
+    action_start_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.actions.ndim != 3:
@@ -86,6 +90,10 @@ class RFMOutput:
             )
         if self.action_period_s <= 0:
             raise ValueError(f"RFMOutput.action_period_s: expected > 0, got {self.action_period_s}")
+        if self.action_start_s is not None and not math.isfinite(self.action_start_s):
+            raise ValueError(
+                f"RFMOutput.action_start_s: expected a finite time (s) or None, got {self.action_start_s}"
+            )
 
     @property
     def has_action_latent(self) -> bool:

@@ -1,21 +1,24 @@
 """Re-timing error of the 50 Hz reference under noisy, disagreeing and late-start chunks (issue 12).
 
-A receding-horizon run through the public API: :class:`~fp2.runtime.reference.ReferenceGenerator` stepped
-at 50 Hz on a 0.1 m/s curved path (:func:`true_pose`); ``n_chunks`` chunks of ``chunk_len`` waypoints at
-15 Hz are predicted one every ``every_s`` from observations at ``t_obs = i · every_s`` and adopted
-``latency_s`` later (the first one at once, as the runtime's primed first call), each from the commanded
-state of the old one; the alignment history is the reference itself (a robot that tracks it). A chunk is
-the true path from ``t_obs + chunk_start_s`` on, plus i.i.d. per-axis waypoint noise (``noise_mm``) and
-one constant offset per chunk (uniform in ±``offset_mm`` per axis).
+A receding-horizon run through the public API: :class:`~fp2.runtime.reference.ReferenceGenerator`
+stepped at 50 Hz on a 0.1 m/s curved path that starts from rest (:func:`true_pose`); ``n_chunks`` chunks
+of ``chunk_len`` waypoints at 15 Hz are predicted one every ``every_s`` from observations at
+``t_obs = i · every_s`` and adopted ``latency_s`` later (the first one at once, as the runtime's primed
+first call), each from the commanded state of the old one; the alignment history is the reference itself
+(a robot that tracks it). A chunk is the true path from ``t_obs + chunk_start_s`` on, plus i.i.d.
+per-axis waypoint noise (``noise_mm``) and one constant offset per chunk (``±offset_mm`` per axis, signs
+at random: consecutive chunks disagree by up to twice that) — except the first, which starts the motion
+from rest and is clean.
 
-Measured from the second adoption on (the first chunk starts from rest), with the trajectory sampled at
-1 kHz between the 50 Hz steps: deviation from the true path, how far the reference leaves the envelope
-of the current and the previous chunk's offsets, and the speed relative to its median; and per adoption
-the start-index error against the waypoint actually due.
+Measured from the second adoption on, with the trajectory sampled at 1 kHz between the 50 Hz steps:
+deviation from the true path, how far the reference leaves the envelope of the current and the previous
+chunk's offsets, and the speed relative to its median; and per adoption the start-index error against
+the waypoint actually due.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -29,19 +32,33 @@ _DOWN = np.array([0.0, 1.0, 0.0, 0.0])
 _DENSE_HZ = 1000.0
 
 
+RAMP_S = 0.8
+"""The path starts from rest and reaches full speed at this time (the second adoption of the default
+scenario), as an arm waiting at its reset pose would."""
+
+
+def _progress(t: np.ndarray) -> np.ndarray:
+    """Path time s(t): 0 before the start, then a C² ramp ds/dt = smoothstep(t / RAMP_S) up to 1."""
+    x = np.clip(t / RAMP_S, 0.0, 1.0)
+    return np.where(t < RAMP_S, RAMP_S * x**4 * (2.5 - 3.0 * x + x**2), t - 0.5 * RAMP_S)
+
+
 def true_pose(t_s: np.ndarray) -> np.ndarray:
     """(T, 7) the true path: a 0.2 m-radius arc at 0.1 m/s with a slow z wave and a slowly turning tool."""
-    t = np.asarray(t_s, dtype=np.float64).reshape(-1)
+    s = _progress(np.asarray(t_s, dtype=np.float64).reshape(-1))
     pos = np.stack(
-        [0.45 + 0.2 * np.sin(0.5 * t), 0.2 * (1.0 - np.cos(0.5 * t)), 0.3 + 0.01 * np.sin(1.5 * t)], axis=-1
+        [0.45 + 0.2 * np.sin(0.5 * s), 0.2 * (1.0 - np.cos(0.5 * s)), 0.3 + 0.01 * np.sin(1.5 * s)], axis=-1
     )
-    quat = quat_multiply(_DOWN, quat_exp(np.stack([0.05 * np.sin(t), 0 * t, 0.2 * t], axis=-1)))
+    quat = quat_multiply(_DOWN, quat_exp(np.stack([0.05 * np.sin(s), 0 * s, 0.2 * s], axis=-1)))
     return np.concatenate([pos, quat], axis=1)
 
 
 @dataclass(frozen=True)
 class RetimeScenario:
-    """One receding-horizon run (see the module docstring); times in s, noise/offset in mm."""
+    """One receding-horizon run (see the module docstring); times in s, noise/offset in mm.
+
+    ``timestamped``: the chunks are adopted with their timing (``chunk_start_s``); False: without, as the
+    runtime did before chunks carried times."""
 
     n_chunks: int = 6
     chunk_len: int = 50
@@ -51,6 +68,7 @@ class RetimeScenario:
     noise_mm: float = 0.0
     offset_mm: float = 0.0
     chunk_start_s: float = 0.0
+    timestamped: bool = True
     seed: int = 0
 
 
@@ -103,7 +121,8 @@ def run_scenario(scenario: RetimeScenario, config: RuntimeConfig | None = None) 
     latency_steps = round(sc.latency_s / dt)
     if abs(steps_per_chunk * dt - sc.every_s) > 1e-9 or abs(latency_steps * dt - sc.latency_s) > 1e-9:
         raise ValueError(f"RetimeScenario: every_s and latency_s must be multiples of {dt} s")
-    offsets = rng.uniform(-sc.offset_mm, sc.offset_mm, size=(sc.n_chunks, 3)) * 1e-3
+    offsets = rng.choice([-sc.offset_mm, sc.offset_mm], size=(sc.n_chunks, 3)) * 1e-3
+    offsets[0] = 0.0
     adopt_step = {0: 0} | {i * steps_per_chunk + latency_steps: i for i in range(1, sc.n_chunks)}
     n_steps = (sc.n_chunks - 1) * steps_per_chunk + latency_steps + steps_per_chunk
     k_hist = cfg.alignment_history_steps
@@ -121,10 +140,13 @@ def run_scenario(scenario: RetimeScenario, config: RuntimeConfig | None = None) 
             obs_step = i * steps_per_chunk
             t_obs = obs_step * dt
             chunk = true_pose(t_obs + sc.chunk_start_s + sc.chunk_period_s * np.arange(sc.chunk_len))
-            chunk[:, :3] += offsets[i] + rng.normal(scale=sc.noise_mm * 1e-3, size=(sc.chunk_len, 3))
+            noise = rng.normal(scale=sc.noise_mm * 1e-3, size=(sc.chunk_len, 3))
+            if i > 0:  # the first chunk starts the motion from rest: clean, and not measured
+                chunk[:, :3] += offsets[i] + noise
             hist = np.stack(sent[obs_step : obs_step + k_hist])
             latency = (k - obs_step) * dt
-            adoption = gen.adopt(chunk, sc.chunk_period_s, hist, latency)
+            timing = {"chunk_start_s": sc.chunk_start_s} if sc.timestamped else {}
+            adoption = gen.adopt(chunk, sc.chunk_period_s, hist, latency, **timing)
             due = math.ceil((latency - sc.chunk_start_s) / sc.chunk_period_s - 1e-9)
             errors.append(adoption.start_index - max(due, 0))
             current = i
@@ -153,13 +175,18 @@ def run_scenario(scenario: RetimeScenario, config: RuntimeConfig | None = None) 
 
 
 def late_start_sweep(
-    starts_s: np.ndarray, latencies_s: np.ndarray, config: RuntimeConfig | None = None
+    starts_s: np.ndarray,
+    latencies_s: np.ndarray,
+    base: RetimeScenario | None = None,
+    config: RuntimeConfig | None = None,
 ) -> np.ndarray:
-    """(len(starts_s), len(latencies_s)) largest |start-index error| over a run's adoptions, per case."""
+    """(len(starts_s), len(latencies_s)) largest |start-index error| over a run's adoptions, per case
+    (``base`` with its ``chunk_start_s`` and ``latency_s`` swept)."""
+    base = base or RetimeScenario()
     out = np.zeros((len(starts_s), len(latencies_s)), dtype=np.int64)
     for a, start in enumerate(starts_s):
         for b, latency in enumerate(latencies_s):
-            sc = RetimeScenario(chunk_start_s=float(start), latency_s=float(latency))
+            sc = dataclasses.replace(base, chunk_start_s=float(start), latency_s=float(latency))
             out[a, b] = np.abs(run_scenario(sc, config).start_index_error).max()
     return out
 

@@ -1,12 +1,18 @@
 """Runtime benchmarks: the per-chunk and per-tick costs of the multi-rate control runtime.
 
 ``run(quick)`` returns one entry per benchmark in :data:`BENCHMARKS` (name → function of ``quick``), each
-``{"median", "p99"}`` in milliseconds; add a benchmark by adding an entry.
+a small dict (``{"median", "p99"}`` in milliseconds for the timings); add a benchmark by adding an entry.
 
-* ``align_spline_ms`` — one realistic chunk (H = 50 waypoints at 15 Hz, π0-like) aligned against 2 s of
-  50 Hz TCP history by DTW with 0.2 s inference latency, then re-timed by the quintic spline from the
-  current commanded state and resampled on the 50 Hz grid. Budget: ≤ 2 ms (it runs at 2 Hz beside the
-  50 Hz loop).
+* ``align_spline_ms`` — one realistic chunk (H = 50 waypoints at 15 Hz, π0-like, 0.5 mm waypoint
+  noise) aligned against 2 s of 50 Hz TCP history by DTW with 0.2 s inference latency, blended into the
+  committed reference and re-timed by the runtime's smoothing quintic fit (:data:`RUNTIME_SPLINE
+  <fp2.runtime.config.RUNTIME_SPLINE>`) from the current commanded state, resampled on the 50 Hz grid.
+  Budget: ≤ 2 ms (it runs at 2 Hz beside the 50 Hz loop).
+* ``retime_error_mm`` — :func:`fp2.bench.retime.retime_error_mm`: the reference's worst deviation from
+  the true path (mm) over 10 seeds (2 quick) of the issue-12 scenario with 0.5 mm waypoint noise
+  (``noise_max``, ``noise_mean``) and with ±3 mm chunk offsets (``offset_max``, and how far it leaves the
+  two chunks' envelope: ``offset_envelope_excess``), and the speed over its median there
+  (``offset_speed_ratio_min`` / ``_max``). Goals: noise ≤ 1 mm, envelope excess ≤ 0.5 mm, speed 0.5–2×.
 * ``realtime_jitter_ms`` — ``{"p50", "p99"}`` of ``|actual period − 20 ms|`` of the real-time 50 Hz loop
   (:func:`fp2.runtime.run_realtime_episode`) over 30 s (5 s quick): the default-size toy RFM + ψ run at
   2 Hz in the worker thread beside it, and every period runs π_F, the safety layer, the reference and a
@@ -18,15 +24,18 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from fp2.bench.timing import bench_ms, single_thread
-from fp2.control.alignment import AlignmentConfig, align_chunk
+from fp2.control.alignment import align_chunk
+from fp2.control.blend import blend_onto_committed
 from fp2.control.quat import quat_exp
-from fp2.control.spline import MotionState, SplineConfig, retime_chunk
+from fp2.control.spline import MotionState, retime_chunk
+from fp2.runtime.config import RuntimeConfig
 
 CHUNK_LEN = 50
 CHUNK_PERIOD_S = 1.0 / 15.0
@@ -50,16 +59,25 @@ def bench_align_spline(quick: bool) -> dict[str, float]:
     hist = _path(t_obs - HISTORY_PERIOD_S * np.arange(HISTORY_LEN - 1, -1, -1))[:, :7]
     hist[:, :3] += rng.normal(scale=3e-4, size=(HISTORY_LEN, 3))
     chunk = _path(t_obs + CHUNK_PERIOD_S * (np.arange(CHUNK_LEN) - 3))
+    chunk[:, :3] += rng.normal(scale=5e-4, size=(CHUNK_LEN, 3))  # a learned chunk's noise
     now = _path(np.array([t_obs + LATENCY_S]))[0]
     start = MotionState(
         now[:3], now[3:7], vel=[0.08, 0.0, 0.01], ang_vel=[0.0, 0.0, 0.3], gripper=float(now[7])
     )
-    align_cfg, spline_cfg = AlignmentConfig(), SplineConfig(rate_hz=50.0)
+    runtime = RuntimeConfig()
+    align_cfg = runtime.alignment
+    spline_cfg = dataclasses.replace(runtime.spline, rate_hz=50.0)
+    old = _path(t_obs - 0.3 + CHUNK_PERIOD_S * np.arange(CHUNK_LEN))  # the chunk being executed
+    committed = retime_chunk(old, CHUNK_PERIOD_S, config=spline_cfg)
 
     def one_chunk() -> object:
-        res = align_chunk(chunk, CHUNK_PERIOD_S, hist, HISTORY_PERIOD_S, LATENCY_S, align_cfg)
+        res = align_chunk(
+            chunk, CHUNK_PERIOD_S, hist, HISTORY_PERIOD_S, LATENCY_S, align_cfg, chunk_start_s=-0.2
+        )
+        times = res.first_waypoint_delay_s + res.chunk_period_s * np.arange(len(res.aligned_chunk))
+        waypoints = blend_onto_committed(res.aligned_chunk, times, committed, 0.5, spline_cfg.blend_window_s)
         traj = retime_chunk(
-            res.aligned_chunk,
+            waypoints,
             res.chunk_period_s,
             first_waypoint_delay_s=res.first_waypoint_delay_s,
             start=start,
@@ -69,6 +87,12 @@ def bench_align_spline(quick: bool) -> dict[str, float]:
 
     with single_thread():
         return bench_ms(one_chunk, iters=50 if quick else 500, warmup=5 if quick else 50)
+
+
+def bench_retime_error(quick: bool) -> dict[str, float]:
+    from fp2.bench.retime import retime_error_mm
+
+    return retime_error_mm(seeds=2 if quick else 10)
 
 
 def _press_env() -> Any:
@@ -138,6 +162,7 @@ def bench_realtime_jitter(quick: bool) -> dict[str, float]:
 
 BENCHMARKS: dict[str, Callable[[bool], dict[str, float]]] = {
     "align_spline_ms": bench_align_spline,
+    "retime_error_mm": bench_retime_error,
     "realtime_jitter_ms": bench_realtime_jitter,
 }
 

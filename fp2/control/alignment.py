@@ -8,6 +8,15 @@ Timing convention: ``recent_poses[-1]`` is the pose measured at the observation 
 RFM saw) and ``inference_latency_s`` is the time from then until the chunk starts executing. A caller
 whose history already ends "now" passes ``inference_latency_s=0``.
 
+Exact chunk timing: a chunk whose waypoints carry times passes ``chunk_start_s``, the time of
+``chunk[0]`` after the observation. The arm's place in the chunk at the observation is then the
+timestamped index ``−chunk_start_s / chunk_period_s`` (negative when the chunk starts later), so the
+latency is never counted on top of the chunk's own delay — DTW cannot tell "the arm is at chunk[0]" from
+"before chunk[0]" (its open begin maps both onto index 0), and at rest or between disagreeing chunks its
+match is ambiguous by a waypoint or more. DTW overrides the timestamps only when its match is clearly
+better (by ``AlignmentConfig.timestamp_margin_m`` per history sample): the arm is demonstrably elsewhere
+along the chunk.
+
 DTW (symmetric steps; open begin and open end on the chunk side, i.e. subsequence DTW) runs between
 the last ``history_window`` recorded poses — resampled onto the chunk period first, so both sequences share a
 time step — and the first ``chunk_window`` chunk poses. The cost of a pair is
@@ -38,12 +47,15 @@ class AlignmentConfig:
         chunk_window: leading chunk poses that may be matched to the newest recorded pose.
         rot_weight: metres of cost per radian of rotation difference.
         vel_weight: metres of cost per m/s of linear-velocity difference (0 disables the term).
+        timestamp_margin_m: for a chunk with waypoint times, DTW overrides the timestamps only when its
+            match is better than the timestamped index by more than this per history sample (m).
     """
 
     history_window: int = 20
     chunk_window: int = 20
     rot_weight: float = 0.1
     vel_weight: float = 0.1
+    timestamp_margin_m: float = 0.005
 
     def __post_init__(self) -> None:
         if self.history_window < 1 or self.chunk_window < 1:
@@ -51,9 +63,10 @@ class AlignmentConfig:
                 f"AlignmentConfig: history_window={self.history_window}, chunk_window={self.chunk_window}; "
                 "expected >= 1"
             )
-        if not (self.rot_weight >= 0 and self.vel_weight >= 0):
+        if not (self.rot_weight >= 0 and self.vel_weight >= 0 and self.timestamp_margin_m >= 0):
             raise ValueError(
-                f"AlignmentConfig: weights must be >= 0, got {self.rot_weight}, {self.vel_weight}"
+                f"AlignmentConfig: weights and margin must be >= 0, got {self.rot_weight}, "
+                f"{self.vel_weight}, {self.timestamp_margin_m}"
             )
 
 
@@ -68,7 +81,8 @@ class AlignmentResult:
         aligned_chunk: ``(H − start_index, 7|8)`` the kept waypoints, in the chunk's layout.
         chunk_period_s: sample period of the chunk.
         elapsed_steps: ``inference_latency_s / chunk_period_s`` (fractional).
-        first_waypoint_delay_s: time from now until ``aligned_chunk[0]`` is due, in [0, chunk_period_s].
+        first_waypoint_delay_s: time from now until ``aligned_chunk[0]`` is due, in [0, chunk_period_s]
+            (later when the whole chunk starts after now).
         end_costs: ``(chunk_window,)`` accumulated DTW cost of ending at each chunk index (diagnostics).
         exhausted: the latency-shifted start fell past the chunk's end; only its last waypoint is kept.
     """
@@ -148,6 +162,8 @@ def align_chunk(
     recent_period_s: float,
     inference_latency_s: float,
     config: AlignmentConfig | None = None,
+    *,
+    chunk_start_s: float | None = None,
 ) -> AlignmentResult:
     """Drop the chunk waypoints that the arm has already passed (see the module docstring).
 
@@ -158,6 +174,8 @@ def align_chunk(
         recent_period_s: time between recorded poses (e.g. 1/50 s); may differ from the chunk's.
         inference_latency_s: time from the newest recorded pose until the chunk starts executing.
         config: DTW weights and windows.
+        chunk_start_s: time of ``chunk_poses[0]`` after the observation (s), when the chunk carries its
+            waypoints' times; None: unknown (DTW alone places the arm in the chunk).
     """
     cfg = config or AlignmentConfig()
     chunk = _poses(chunk_poses, "chunk_poses")
@@ -167,6 +185,8 @@ def align_chunk(
             raise ValueError(f"{name}={v}: expected a finite period > 0 (s)")
     if not (math.isfinite(inference_latency_s) and inference_latency_s >= 0):
         raise ValueError(f"inference_latency_s={inference_latency_s}: expected a finite time >= 0 (s)")
+    if chunk_start_s is not None and not math.isfinite(chunk_start_s):
+        raise ValueError(f"chunk_start_s={chunk_start_s}: expected a finite time (s) or None")
 
     hist = resample_poses(recent, recent_period_s, chunk_period_s, cfg.history_window)
     hist[:, 3:7] = quat_normalize(hist[:, 3:7])
@@ -185,15 +205,23 @@ def align_chunk(
     end_costs = dtw_open_end(cost)
     matched = int(np.argmin(end_costs))
     elapsed = inference_latency_s / chunk_period_s
-    start = matched + math.ceil(elapsed - 1e-9)
+    # The (fractional) chunk index the arm was at at the observation.
+    phase = float(matched)
+    if chunk_start_s is not None:
+        timed = -chunk_start_s / chunk_period_s
+        j = min(max(round(timed), 0), len(end_costs) - 1)
+        if (end_costs[j] - end_costs[matched]) / len(hist) <= cfg.timestamp_margin_m:
+            phase = timed
+    start = max(math.ceil(phase + elapsed - 1e-9), 0)
     h = len(chunk)
     exhausted = start > h - 1
     if exhausted:
         start = h - 1
         delay = chunk_period_s  # reach the final waypoint one period from now rather than jump to it
     else:
-        delay = start * chunk_period_s - (matched * chunk_period_s + inference_latency_s)
-        delay = min(max(delay, 0.0), chunk_period_s)
+        delay = max((start - phase) * chunk_period_s - inference_latency_s, 0.0)
+        if start > 0:
+            delay = min(delay, chunk_period_s)
     return AlignmentResult(
         start_index=start,
         matched_index=matched,

@@ -10,6 +10,11 @@ knots ``[start state, waypoint 0, waypoint 1, …]``. Its four boundary conditio
   zero acceleration) or ``"stop"`` (zero end velocity and acceleration — the old behaviour, which slows
   the arm at every chunk boundary; kept for comparison).
 
+With ``SplineConfig.fit_tolerance_mm > 0`` the spline is not an interpolant but the smoothing fit of
+:func:`fp2.control.spline_fit.fit_quintic`: the same start conditions hold exactly (C² from the commanded
+state), and the waypoints are approximated within an RMS deviation of ``fit_tolerance_mm`` (position) and
+``fit_tolerance_deg`` (rotation), so i.i.d. waypoint noise is averaged out instead of amplified.
+
 Orientation lives on SO(3): waypoint quaternions are hemisphere-aligned and written as rotation
 vectors ``r_i = log(q_ref⁻¹ ⊗ q_i)`` relative to ``q_ref`` = the start orientation (unwrapped across
 angle π), splined with the positions, and mapped back by ``q(t) = q_ref ⊗ exp(r(t))``. The angular
@@ -38,8 +43,11 @@ from fp2.control.quat import (
     rotvec_rates_to_angular,
     rotvec_unwrap,
 )
+from fp2.control.spline_fit import fit_quintic
 
 EndCondition = Literal["natural", "extrapolate", "stop"]
+MIN_FIT_WAYPOINTS = 4
+"""Fewer waypoints than this are interpolated even when a fit tolerance is set."""
 
 
 @dataclass(frozen=True)
@@ -52,11 +60,22 @@ class SplineConfig:
         min_first_gap_fraction: a first waypoint due sooner than this fraction of the chunk period is
             dropped (the start state already stands for "now"; a tiny first interval would demand a
             large acceleration).
+        fit_tolerance_mm: RMS distance (mm) the fitted path may keep from the waypoints; 0 interpolates
+            them (the spline passes through every waypoint).
+        fit_tolerance_deg: the same for the orientation (degrees), used when ``fit_tolerance_mm > 0``.
+        fit_smoothing_s: the fit's strongest smoothing, as a time scale (s): noise faster than it is
+            averaged out as long as the tolerance allows.
+        blend_window_s: a new chunk is blended into the committed reference over its first
+            ``blend_window_s`` (:func:`fp2.control.blend.blend_onto_committed`); 0 switches at once.
     """
 
     rate_hz: float = 50.0
     end_condition: EndCondition = "natural"
     min_first_gap_fraction: float = 0.3
+    fit_tolerance_mm: float = 0.0
+    fit_tolerance_deg: float = 0.5
+    fit_smoothing_s: float = 0.3
+    blend_window_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
@@ -69,6 +88,14 @@ class SplineConfig:
             raise ValueError(
                 f"SplineConfig.min_first_gap_fraction={self.min_first_gap_fraction}: expected [0, 1)"
             )
+        for name in ("fit_tolerance_mm", "blend_window_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"SplineConfig.{name}={v}: expected a finite value >= 0")
+        for name in ("fit_tolerance_deg", "fit_smoothing_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"SplineConfig.{name}={v}: expected a finite value > 0")
 
 
 def _vec(x: np.ndarray | None, n: int, name: str) -> np.ndarray:
@@ -138,6 +165,9 @@ class QuinticTrajectory:
             None for natural start conditions.
         end_condition: "natural" | "extrapolate" | "stop".
         rate_hz: default rate of :meth:`sample_grid`.
+        fit_tolerance_m, fit_tolerance_rad, fit_smoothing_s: > 0: fit knots 1… (RMS position / rotation
+            deviation, strongest smoothing time scale) instead of interpolating them, when there are at
+            least ``MIN_FIT_WAYPOINTS`` of them; knot 0 stays exact.
     """
 
     def __init__(
@@ -150,6 +180,9 @@ class QuinticTrajectory:
         gripper: np.ndarray | None = None,
         end_condition: EndCondition = "natural",
         rate_hz: float = 50.0,
+        fit_tolerance_m: float = 0.0,
+        fit_tolerance_rad: float = 0.0,
+        fit_smoothing_s: float = 0.3,
     ) -> None:
         t = np.asarray(times_s, dtype=np.float64)
         p = np.asarray(positions, dtype=np.float64)
@@ -193,7 +226,38 @@ class QuinticTrajectory:
             right = [(1, np.zeros(6)), (2, np.zeros(6))]
         else:
             raise ValueError(f"end_condition={end_condition!r}: expected natural|extrapolate|stop")
-        self._spline = make_interp_spline(t, y, k=5, bc_type=(left, right))
+        if fit_tolerance_m > 0 and not fit_tolerance_rad > 0:
+            raise ValueError(f"fit_tolerance_rad={fit_tolerance_rad}: expected > 0 with a position tolerance")
+        if fit_tolerance_m > 0 and n - 1 >= MIN_FIT_WAYPOINTS:
+            tols = (fit_tolerance_m, fit_tolerance_rad, fit_smoothing_s)
+            self._spline = self._fit(t, y, start is not None, left, right, tols)
+            end = self._spline(self.duration_s)
+            self._end_pos = end[:3].copy()
+            self._end_quat = quat_multiply(self.q_ref, quat_exp(end[3:]))
+        else:
+            self._spline = make_interp_spline(t, y, k=5, bc_type=(left, right))
+
+    @staticmethod
+    def _fit(
+        t: np.ndarray,
+        y: np.ndarray,
+        has_start: bool,
+        left: list[tuple[int, np.ndarray]],
+        right: list[tuple[int, np.ndarray]],
+        tols: tuple[float, float, float],
+    ) -> BSpline:
+        """The smoothing fit: knot 0 and the start derivatives exact, knots 1… fitted."""
+        start = np.stack([y[0], left[0][1], left[1][1]]) if has_start else None
+        t_data, y_data = (t[1:], y[1:]) if has_start else (t, y)  # natural start: every knot is data
+        return fit_quintic(
+            t_data,
+            y_data,
+            start=start,
+            end=right if right[0][0] == 1 else [],  # "natural" is the fit's own free end
+            groups=((slice(0, 3), tols[0]), (slice(3, 6), tols[1])),
+            knot_spacing_s=float(np.median(np.diff(t_data))),
+            smoothing_s=tols[2],
+        )
 
     def sample_many(self, t_s: np.ndarray) -> TrajectoryGrid:
         """Sample at ``t_s`` (T,), clamped to [0, duration]; past the end the last knot is held, v = a = 0."""
@@ -282,7 +346,15 @@ def retime_chunk(
         times = np.arange(len(w)) * waypoint_period_s
         grip = w[:, 7] if has_grip else None
         return QuinticTrajectory(
-            times, w[:, :3], w[:, 3:7], gripper=grip, end_condition=cfg.end_condition, rate_hz=cfg.rate_hz
+            times,
+            w[:, :3],
+            w[:, 3:7],
+            gripper=grip,
+            end_condition=cfg.end_condition,
+            rate_hz=cfg.rate_hz,
+            fit_tolerance_m=cfg.fit_tolerance_mm * 1e-3,
+            fit_tolerance_rad=math.radians(cfg.fit_tolerance_deg),
+            fit_smoothing_s=cfg.fit_smoothing_s,
         )
     times = first_waypoint_delay_s + np.arange(len(w)) * waypoint_period_s
     keep = times >= max(cfg.min_first_gap_fraction * waypoint_period_s, 1e-6)  # knot 0 is the start state
@@ -298,5 +370,14 @@ def retime_chunk(
         g0 = start.gripper if start.gripper is not None else float(w[0, 7])
         grip = np.concatenate([[g0], w[:, 7]])
     return QuinticTrajectory(
-        t, pos, quat, start=start, gripper=grip, end_condition=cfg.end_condition, rate_hz=cfg.rate_hz
+        t,
+        pos,
+        quat,
+        start=start,
+        gripper=grip,
+        end_condition=cfg.end_condition,
+        rate_hz=cfg.rate_hz,
+        fit_tolerance_m=cfg.fit_tolerance_mm * 1e-3,
+        fit_tolerance_rad=math.radians(cfg.fit_tolerance_deg),
+        fit_smoothing_s=cfg.fit_smoothing_s,
     )

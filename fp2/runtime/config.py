@@ -28,6 +28,11 @@ BACKEND_LATENCY_S: dict[str, float] = {"toy": 0.1}
 ``rfm_latency_s`` to the latency measured on the deployment machine (``fp2 bench``) for other backends."""
 DEFAULT_RFM_LATENCY_S = 0.2
 
+RUNTIME_SPLINE = SplineConfig(fit_tolerance_mm=1.0, fit_tolerance_deg=0.5, blend_window_s=0.5)
+"""The runtime's re-timing: a smoothing fit within 1 mm / 0.5° RMS of the waypoints and a 0.5 s blend
+of each new chunk into the committed reference (``SplineConfig()`` alone interpolates and switches at
+once, the pre-issue-12 behaviour)."""
+
 
 def _ratio(fast: float, slow: float, what: str) -> int:
     r = fast / slow
@@ -48,8 +53,8 @@ class RuntimeConfig:
     Attributes:
         history_steps: H of π_F's wrench / proprio windows (must equal the policy's ``history_steps``).
         alignment_history_steps: measured 50 Hz poses kept for chunk alignment (1 s).
-        chunk_alignment, alignment, spline: how a new chunk is aligned and re-timed (``spline.rate_hz``
-            is forced to ``policy_hz``).
+        chunk_alignment, alignment, spline: how a new chunk is aligned, blended and re-timed
+            (``spline.rate_hz`` is forced to ``policy_hz``; default :data:`RUNTIME_SPLINE`).
         release_speed_mps: speed at which the reference on an axis leaving force mode returns to the
             RFM trajectory (see :class:`fp2.runtime.reference.ForceAxisRelease`).
         stiffness_recovery_per_s: the safety layer's stiffness scale drops at once but rises back at
@@ -83,7 +88,7 @@ class RuntimeConfig:
     alignment_history_steps: int = 50
     chunk_alignment: ChunkAlignment = "dtw"
     alignment: AlignmentConfig = field(default_factory=AlignmentConfig)
-    spline: SplineConfig = field(default_factory=SplineConfig)
+    spline: SplineConfig = RUNTIME_SPLINE
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     release_speed_mps: float = 0.02
     stiffness_recovery_per_s: float = 2.0

@@ -175,7 +175,11 @@ class RuntimeCore:
         rec.update(rfm_ms=result.rfm_ms, psi_ms=result.psi_ms, latency_s=latency_s, adopted_step=step)
         try:
             adoption = self.reference.adopt(
-                result.chunk, result.chunk_period_s, request.recent_poses, latency_s
+                result.chunk,
+                result.chunk_period_s,
+                request.recent_poses,
+                latency_s,
+                chunk_start_s=result.chunk_start_s,
             )
         except Exception as e:  # a malformed chunk must not end the episode: keep the old reference
             rec.update(status="failed", error=f"{type(e).__name__}: {e}")

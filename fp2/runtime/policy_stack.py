@@ -41,6 +41,8 @@ class ContextResult:
         z: ``(1, d)`` ψ's compact token (None without ψ).
         features: ``(1, C)`` π_F's encoded context (None without π_F or for context ``"none"``).
         rfm_ms, psi_ms: wall time of the RFM call and of ψ + π_F's context branch.
+        chunk_start_s: time of ``chunk[0]`` after the observation the chunk was predicted from (the
+            backend's ``RFMOutput.action_start_s``); None: unknown (alignment places it by DTW alone).
     """
 
     chunk: np.ndarray
@@ -49,6 +51,7 @@ class ContextResult:
     features: torch.Tensor | None
     rfm_ms: float
     psi_ms: float
+    chunk_start_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -185,6 +188,7 @@ class PolicyStack:
             features=features,
             rfm_ms=(t1 - t0) * 1e3,
             psi_ms=(t2 - t1) * 1e3,
+            chunk_start_s=out.action_start_s,
         )
 
     # ------------------------------------------------------------------ 50 Hz

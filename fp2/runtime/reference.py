@@ -5,8 +5,12 @@ Timing: the reference sent at policy step k is the pose due at the *end* of that
 A chunk adopted at step k is aligned with the poses measured up to its observation and the latency
 ``t_k − t_obs`` (:func:`~fp2.control.alignment.align_chunk`), then re-timed by the quintic spline from
 the *commanded* motion state at ``t_k`` (:func:`~fp2.control.spline.retime_chunk`): position, velocity
-and acceleration stay continuous, so the arm does not stall at chunk boundaries. Past a trajectory's
-end the last waypoint is held.
+and acceleration stay continuous, so the arm does not stall at chunk boundaries. With the runtime's
+default spline settings the new chunk is first blended into the committed reference over
+``SplineConfig.blend_window_s`` (:mod:`fp2.control.blend`) and the spline is a smoothing fit within
+``fit_tolerance_mm`` (:mod:`fp2.control.spline_fit`), so noisy or disagreeing chunks are neither
+amplified nor jumped to. A chunk that carries its waypoints' times (``chunk_start_s``) is aligned with
+them. Past a trajectory's end the last pose is held.
 
 Force axes: along the axes that are force-controlled (S = 1 in Σ) the law ignores the reference, but the
 RFM trajectory keeps going (e.g. into the surface being pressed). :class:`ForceAxisRelease` therefore keeps
@@ -28,6 +32,7 @@ The safety layer's :class:`~fp2.control.safety.SafeCommand` acts here, on any ro
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -35,10 +40,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from fp2.control.alignment import align_chunk
+from fp2.control.blend import blend_onto_committed
 from fp2.control.frames import quat_to_mat
 from fp2.control.quat import quat_normalize, quat_slerp
 from fp2.control.safety import SafeCommand
-from fp2.control.spline import MotionState, QuinticTrajectory, SplineConfig, retime_chunk
+from fp2.control.spline import MotionState, QuinticTrajectory, retime_chunk
 from fp2.runtime.config import RuntimeConfig
 
 
@@ -69,11 +75,7 @@ class ReferenceGenerator:
     def __init__(self, config: RuntimeConfig) -> None:
         self.config = config
         self.dt_s = config.policy_period_s
-        self.spline_config = SplineConfig(
-            rate_hz=config.policy_hz,
-            end_condition=config.spline.end_condition,
-            min_first_gap_fraction=config.spline.min_first_gap_fraction,
-        )
+        self.spline_config = dataclasses.replace(config.spline, rate_hz=config.policy_hz)
         self.traj: QuinticTrajectory | None = None
         self.clock_s = 0.0
         self._last_pose = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
@@ -102,30 +104,46 @@ class ReferenceGenerator:
         return self.traj.state(self.clock_s)
 
     def adopt(
-        self, chunk: np.ndarray, chunk_period_s: float, recent_poses: np.ndarray, latency_s: float
+        self,
+        chunk: np.ndarray,
+        chunk_period_s: float,
+        recent_poses: np.ndarray,
+        latency_s: float,
+        *,
+        chunk_start_s: float | None = None,
     ) -> ChunkAdoption:
         """Switch to a new chunk ``(H, 7|8)`` observed ``latency_s`` ago; ``recent_poses (K, 7)`` end at the
-        observation."""
+        observation; ``chunk_start_s``: time of ``chunk[0]`` after the observation, when the chunk carries
+        its waypoints' times (None: unknown)."""
         t0 = time.perf_counter()
         start = self.motion_state()
         if self.config.chunk_alignment == "dtw":
             res = align_chunk(
-                chunk, chunk_period_s, recent_poses, self.dt_s, latency_s, self.config.alignment
+                chunk,
+                chunk_period_s,
+                recent_poses,
+                self.dt_s,
+                latency_s,
+                self.config.alignment,
+                chunk_start_s=chunk_start_s,
             )
             waypoints, delay = res.aligned_chunk, res.first_waypoint_delay_s
             info = (res.start_index, res.matched_index, res.exhausted, res.cost)
         else:
-            drop = math.ceil(latency_s / chunk_period_s - 1e-9)
+            ahead = latency_s - (chunk_start_s or 0.0)  # now, on the chunk's clock (chunk[0] at 0)
+            drop = max(math.ceil(ahead / chunk_period_s - 1e-9), 0)
             exhausted = drop > len(chunk) - 1
             first = min(drop, len(chunk) - 1)
             waypoints = chunk[first:]
-            delay = (
-                chunk_period_s
-                if exhausted
-                else min(max(first * chunk_period_s - latency_s, 0.0), chunk_period_s)
-            )
+            delay = chunk_period_s if exhausted else max(first * chunk_period_s - ahead, 0.0)
+            if first > 0:
+                delay = min(delay, chunk_period_s)
             info = (first, 0, exhausted, float("nan"))
         t1 = time.perf_counter()
+        window = self.spline_config.blend_window_s
+        if window > 0 and self.traj is not None and not self._held:
+            times = delay + chunk_period_s * np.arange(len(waypoints))
+            waypoints = blend_onto_committed(waypoints, times, self.traj, self.clock_s, window)
         self.traj = retime_chunk(
             waypoints, chunk_period_s, first_waypoint_delay_s=delay, start=start, config=self.spline_config
         )
