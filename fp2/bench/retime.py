@@ -196,10 +196,14 @@ LATE_STARTS_S = np.round(np.arange(16) * 0.01, 2)
 LATENCIES_S = np.array([0.1, 0.2, 0.3, 0.4, 0.5])
 
 
-def retime_error_mm(seeds: int = 5) -> dict[str, float]:
+def retime_error_mm(seeds: int = 5, timestamped: bool = True) -> dict[str, float]:
     """The ``retime_error_mm`` bench key: worst case over ``seeds`` runs of the noise and offset cases."""
-    noise = [run_scenario(RetimeScenario(noise_mm=0.5, seed=s)) for s in range(seeds)]
-    offset = [run_scenario(RetimeScenario(offset_mm=3.0, seed=s)) for s in range(seeds)]
+    noise = [
+        run_scenario(RetimeScenario(noise_mm=0.5, seed=s, timestamped=timestamped)) for s in range(seeds)
+    ]
+    offset = [
+        run_scenario(RetimeScenario(offset_mm=3.0, seed=s, timestamped=timestamped)) for s in range(seeds)
+    ]
     ratio = np.concatenate([r.speed_ratio for r in offset])
     return {
         "noise_max": round(max(float(r.deviation_mm.max()) for r in noise), 3),
@@ -213,10 +217,13 @@ def retime_error_mm(seeds: int = 5) -> dict[str, float]:
 
 if __name__ == "__main__":
     import json
+    import sys
 
-    report = retime_error_mm()
-    sweep = late_start_sweep(LATE_STARTS_S, LATENCIES_S)
-    report["late_start_cases_off_by_more_than_1"] = int((sweep > 1).sum())
+    # --untimed: adopt chunks without their timing (e.g. to measure a runtime that cannot take it)
+    timed = "--untimed" not in sys.argv
+    report: dict[str, float] = retime_error_mm(seeds=10, timestamped=timed)
+    sweep = late_start_sweep(LATE_STARTS_S, LATENCIES_S, RetimeScenario(timestamped=timed))
     report["late_start_cases"] = int(sweep.size)
+    report["late_start_cases_off_by_more_than_1"] = int((sweep > 1).sum())
     report["late_start_max_error"] = int(sweep.max())
     print(json.dumps(report, indent=2))
