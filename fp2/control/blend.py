@@ -54,10 +54,10 @@ def blend_onto_committed(
         return w.copy()
     alpha = smoothstep(tau / min(window_s, float(tau[-1]) if tau[-1] > 0 else window_s))
     alpha[committed_clock_s + tau > committed.duration_s] = 1.0
-    old = committed.sample_many(committed_clock_s + tau)
+    old = committed.poses(committed_clock_s + tau)
     out = w.copy()
-    out[:, :3] = (1.0 - alpha)[:, None] * old.pos + alpha[:, None] * w[:, :3]
-    out[:, 3:7] = quat_slerp(old.quat, w[:, 3:7], alpha)
+    out[:, :3] = (1.0 - alpha)[:, None] * old[:, :3] + alpha[:, None] * w[:, :3]
+    out[:, 3:7] = quat_slerp(old[:, 3:], w[:, 3:7], alpha)
     return out
 
 

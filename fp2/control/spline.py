@@ -285,6 +285,14 @@ class QuinticTrajectory:
         ang_acc = alpha @ self.r_ref.T
         return TrajectoryGrid(t_in, y[:, :3], quat, dy[:, :3], ang_vel, ddy[:, :3], ang_acc, grip)
 
+    def poses(self, t_s: np.ndarray) -> np.ndarray:
+        """``(T, 7)`` positions and quaternions alone at ``t_s`` (T,), clamped as in :meth:`sample_many`."""
+        tc = np.clip(np.asarray(t_s, dtype=np.float64).reshape(-1), 0.0, self.duration_s)
+        if self._spline is None:
+            return np.tile(np.concatenate([self._end_pos, self._end_quat]), (len(tc), 1))
+        y = self._spline(tc)
+        return np.concatenate([y[:, :3], quat_multiply(self.q_ref, quat_exp(y[:, 3:]))], axis=1)
+
     def sample(self, t_s: float) -> TrajectorySample:
         """``(pos (3,), quat (4,), vel (3,), ang_vel (3,), acc (3,))`` at time ``t_s`` (s since the start)."""
         g = self.sample_many(np.array([t_s]))

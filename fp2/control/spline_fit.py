@@ -15,8 +15,8 @@ averaged out, and the deviation never exceeds the tolerance. μ is also capped a
 time scale τ = ``smoothing_s`` (i.e. a weight τ⁶ on ∫‖d³y/dt³‖² dt against one squared residual per
 knot spacing), so the fit never flattens motion slower than τ.
 
-The normal equations are banded (bandwidth 5): the search solves a grid of μ at once as one
-block-diagonal banded Cholesky system, then a finer grid between the last two that pass.
+The normal equations are banded (bandwidth 5): the search solves a grid of μ (half decades) at once as
+one block-diagonal banded Cholesky system.
 """
 
 from __future__ import annotations
@@ -135,22 +135,17 @@ def fit_quintic(
         """Coefficients ``(K, n − m, D)`` for K weights at once (one block-diagonal banded solve), and
         whether each one's residual is within what is allowed."""
         mu = 10.0**log_mu
-        ab = np.concatenate(list(ab_a[None] + mu[:, None, None] * ab_q[None]), axis=1)
+        ab = (ab_a[None] + mu[:, None, None] * ab_q[None]).transpose(1, 0, 2).reshape(_K + 1, -1)
         rhs = (rhs_data[None] - mu[:, None, None] * rhs_pen[None]).reshape(-1, data.shape[1])
         z = scipy.linalg.solveh_banded(ab, rhs, check_finite=False).reshape(len(mu), -1, data.shape[1])
-        r2 = (np.einsum("nj,kjd->knd", bz, z) - target[None]) ** 2
+        r2 = (np.matmul(bz, z) - target) ** 2
         mse = np.stack([r2[:, :, cols].sum(axis=2).mean(axis=1) for cols, _ in groups], axis=1)
         return z, np.all(mse <= allowed, axis=1)
 
-    # Largest μ within the allowance (residuals grow with μ): a coarse grid, then a finer one.
-    grid = np.linspace(-6.0, 6.0 * math.log10(max(smoothing_s / h, 0.5)), 11)
+    # Largest μ within the allowance (residuals grow with μ), on a grid of half decades solved at once.
+    grid = np.arange(-6.0, 6.0 * math.log10(max(smoothing_s / h, 0.5)) + 1e-9, 0.5)
     z, ok = solve(grid)
     k = int(np.flatnonzero(ok)[-1]) if ok.any() else 0
-    if 0 < k < len(grid) - 1 or (k == 0 and ok[0]):
-        fine = np.linspace(grid[k], grid[k + 1], 8)[1:-1]
-        z_fine, ok_fine = solve(fine)
-        if ok_fine.any():
-            z, k = z_fine, int(np.flatnonzero(ok_fine)[-1])
     knots_s = knots * h
     knots_s[-(_K + 1) :] = span  # exactly, so that sampling at the duration stays inside the base interval
     return BSpline(knots_s, np.concatenate([c_fix, z[k]]), _K, extrapolate=False)
