@@ -337,7 +337,8 @@ def retime_chunk(
             first_waypoint_delay_s``); ignored without ``start`` (the first waypoint is then "now").
         start: the current commanded (or measured) motion; the trajectory starts there (t = 0). Without
             it the trajectory starts at ``waypoints[0]`` with natural start conditions.
-        config: end condition and first-gap rule.
+        config: end condition, first-gap rule and fit tolerance (blending is the caller's, see
+            :func:`fp2.control.blend.blend_onto_committed`).
     """
     cfg = config or SplineConfig()
     w = np.asarray(waypoints, dtype=np.float64)
@@ -350,20 +351,17 @@ def retime_chunk(
     if not (math.isfinite(first_waypoint_delay_s) and first_waypoint_delay_s >= 0):
         raise ValueError(f"first_waypoint_delay_s={first_waypoint_delay_s}: expected >= 0")
     has_grip = w.shape[1] == 8
+    settings = {
+        "end_condition": cfg.end_condition,
+        "rate_hz": cfg.rate_hz,
+        "fit_tolerance_m": cfg.fit_tolerance_mm * 1e-3,
+        "fit_tolerance_rad": math.radians(cfg.fit_tolerance_deg),
+        "fit_smoothing_s": cfg.fit_smoothing_s,
+    }
     if start is None:
         times = np.arange(len(w)) * waypoint_period_s
         grip = w[:, 7] if has_grip else None
-        return QuinticTrajectory(
-            times,
-            w[:, :3],
-            w[:, 3:7],
-            gripper=grip,
-            end_condition=cfg.end_condition,
-            rate_hz=cfg.rate_hz,
-            fit_tolerance_m=cfg.fit_tolerance_mm * 1e-3,
-            fit_tolerance_rad=math.radians(cfg.fit_tolerance_deg),
-            fit_smoothing_s=cfg.fit_smoothing_s,
-        )
+        return QuinticTrajectory(times, w[:, :3], w[:, 3:7], gripper=grip, **settings)
     times = first_waypoint_delay_s + np.arange(len(w)) * waypoint_period_s
     keep = times >= max(cfg.min_first_gap_fraction * waypoint_period_s, 1e-6)  # knot 0 is the start state
     if not keep.any():  # a single waypoint that is due now: still move to it, one period from now
@@ -377,15 +375,4 @@ def retime_chunk(
     if has_grip:
         g0 = start.gripper if start.gripper is not None else float(w[0, 7])
         grip = np.concatenate([[g0], w[:, 7]])
-    return QuinticTrajectory(
-        t,
-        pos,
-        quat,
-        start=start,
-        gripper=grip,
-        end_condition=cfg.end_condition,
-        rate_hz=cfg.rate_hz,
-        fit_tolerance_m=cfg.fit_tolerance_mm * 1e-3,
-        fit_tolerance_rad=math.radians(cfg.fit_tolerance_deg),
-        fit_smoothing_s=cfg.fit_smoothing_s,
-    )
+    return QuinticTrajectory(t, pos, quat, start=start, gripper=grip, **settings)
