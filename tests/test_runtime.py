@@ -423,3 +423,22 @@ def test_sim_robot_renders_the_rfm_cameras_when_asked() -> None:
     assert images["global"].dtype == np.uint8 and images["global"].std() > 1.0
     with pytest.raises(ValueError, match="needs cameras"):
         make_stack().make_batch(robot.read_state(), {"global": images["global"]})
+
+
+def _dated(infer: Any, start_s: float) -> Any:
+    return lambda batch: dataclasses.replace(infer(batch), action_start_s=start_s)
+
+
+def test_chunk_timing_reaches_the_alignment() -> None:
+    """A backend that dates its chunks (``RFMOutput.action_start_s``) has them aligned by that timing: a
+    chunk due 0.1 s after its observation and adopted 0.1 s later starts at its first waypoint, where
+    the same chunk without a date (the latency counted from chunk[0]) starts 2 waypoints in."""
+    starts = {}
+    for dated in (False, True):
+        stack = make_stack(with_policy=False, move_m=0.03, axis=0)
+        if dated:
+            stack.backend.infer = _dated(stack.backend.infer, 0.1)  # type: ignore[method-assign]
+        cfg = RuntimeConfig(mode="foundation_only", rfm_latency_s=0.1)
+        log = run_episode(SimRobot(make_env()), stack, cfg, duration_s=0.7, seed=0)
+        starts[dated] = [c["start_index"] for c in log.rfm_calls[1:]]
+    assert starts == {False: [2], True: [0]}
