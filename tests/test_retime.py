@@ -123,17 +123,19 @@ def test_noise_estimate_and_exact_fit_of_a_line() -> None:
 
 
 def test_fit_keeps_orientation_sign_flip_invariance_and_spin_rate() -> None:
+    """A 170° turn about z with random quaternion signs: the fit turns at the true, constant rate."""
     rng = np.random.default_rng(2)
-    t = P * np.arange(12)
-    w = np.concatenate([np.tile([0.4, 0, 0.3], (12, 1)), quat_exp(np.stack([0 * t, 0 * t, 0.8 * t], 1))], 1)
+    t = P * np.arange(40)
+    rate = math.radians(170.0) / t[-1]
+    w = np.concatenate([np.tile([0.4, 0, 0.3], (40, 1)), quat_exp(np.stack([0 * t, 0 * t, rate * t], 1))], 1)
     flipped = w.copy()
-    flipped[:, 3:7] *= rng.choice([-1.0, 1.0], size=(12, 1))
+    flipped[:, 3:7] *= rng.choice([-1.0, 1.0], size=(40, 1))
     flipped[3, 3:7] *= -np.sign(flipped[3, 3])
-    cfg = RUNTIME_SPLINE
-    a = retime_chunk(w, P, config=cfg).sample_grid(200.0)
-    b = retime_chunk(flipped, P, config=cfg).sample_grid(200.0)
+    a = retime_chunk(w, P, config=RUNTIME_SPLINE).sample_grid(200.0)
+    b = retime_chunk(flipped, P, config=RUNTIME_SPLINE).sample_grid(200.0)
     assert quat_angle_distance(a.quat, b.quat).max() < 1e-9
-    np.testing.assert_allclose(b.ang_vel[:, 2], 0.8, atol=1e-4)
+    np.testing.assert_allclose(b.ang_vel[:, 2], rate, atol=1e-4)
+    assert quat_angle_distance(b.quat[-1], w[-1, 3:]) < 1e-6
     assert np.all(np.einsum("ij,ij->i", b.quat[1:], b.quat[:-1]) > 0)
 
 
