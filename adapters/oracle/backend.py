@@ -191,7 +191,8 @@ class OracleBackend(RFMBackend):
         tokens = self._module(images, state, time_s, chunk)
         self.num_forward_calls += 1
         mask = torch.ones(tokens.shape[:2], dtype=torch.bool)
-        return RFMOutput(chunk, self.action_period_s, tokens, mask, backend=self.name)
+        # The first waypoint is the plan at the observation time.
+        return RFMOutput(chunk, self.action_period_s, tokens, mask, backend=self.name, action_start_s=0.0)
 
     def training_loss(self, batch: Any) -> torch.Tensor:
         raise BackendCapabilityError(

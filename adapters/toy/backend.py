@@ -227,6 +227,7 @@ class ToyBackend(RFMBackend):
             token_mask=out.token_mask.clone(),
             _action_latent=out.action_latent.clone(),
             backend=self.name,
+            action_start_s=0.0,  # trained on chunks sampled from the observation's own frame on
         )
 
     def training_loss(self, batch: Batch) -> torch.Tensor:
