@@ -42,12 +42,17 @@ class ForcePolicyLossWeights:
 
     ``wrench_position_axes`` scales the Ŵ L1 on axes whose *target* S bit is 0: the controller ignores
     Ŵ there, so those axes get a light weight only to keep Ŵ sane if S is mispredicted.
+    ``wrench_tcp`` weights an L1 on the commanded wrench as the robot applies it, Σ (S ⊙ Ŵ) in the TCP
+    frame: Σ and Ŵ learnt apart compound their errors (a 14° Σ error tilts a 10 N push into a 2.4 N
+    sideways force that walked a peg off its rim in the oracle runs), and where every force axis is
+    selected Σ is only a parametrisation of Ŵ.
     """
 
     frame: float = 1.0
     mask: float = 1.0
     wrench: float = 1.0
     wrench_position_axes: float = 0.1
+    wrench_tcp: float = 1.0
     regen: float = 1.0
 
 

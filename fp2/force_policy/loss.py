@@ -12,6 +12,8 @@ Choices (the paper says "L1 on Σ and Ŵ, BCE on S"; where it is silent):
   ``loss.wrench_position_axes`` (0.1) so that force axes dominate, yet a mispredicted S bit still
   meets a sane Ŵ (the measured reaction wrench the labels put there) rather than an untrained one.
 - **S**: BCE with logits per axis.
+- **Σ (S ⊙ Ŵ)**: L1 on the commanded wrench rotated into the TCP frame (S as probabilities), normalised
+  like Ŵ — what the robot actually applies, so Σ and Ŵ errors cannot compound unseen.
 - **a_F** (regen variants): L1 on position offsets in units of ``regen_position_scale_m``, on the
   quaternion after aligning its sign with the target (q and −q are one rotation), and on the gripper.
 """
@@ -80,6 +82,13 @@ def regen_l1(pred: torch.Tensor, target: torch.Tensor, position_scale_m: float) 
     return ((pos + quat + grip) / 8.0).mean()
 
 
+def _in_tcp(frame: torch.Tensor, wrench: torch.Tensor) -> torch.Tensor:
+    """``(B, 6)`` wrench in Σ (``frame`` (B, 3, 3), Σ → TCP) rotated into the TCP frame, force and torque."""
+    f = torch.einsum("bij,bj->bi", frame, wrench[:, 0:3])
+    t = torch.einsum("bij,bj->bi", frame, wrench[:, 3:6])
+    return torch.cat([f, t], dim=1)
+
+
 def force_policy_loss(
     output: ForcePolicyOutput, targets: ForcePolicyTargets, config: ForcePolicyConfig
 ) -> tuple[torch.Tensor, dict[str, float]]:
@@ -96,7 +105,12 @@ def force_policy_loss(
     wrench_t = targets.wrench / output.wrench_scale
     axis_w = mask_t + (1.0 - mask_t) * w.wrench_position_axes
     loss_wrench = ((output.wrench_norm - wrench_t).abs() * axis_w).mean()
-    loss = w.frame * loss_frame + w.mask * loss_mask + w.wrench * loss_wrench
+    # The wrench as commanded, in the TCP frame: Σ (S ⊙ Ŵ) per force/torque block (see the weights' doc).
+    scale = output.wrench_scale
+    pred_tcp = _in_tcp(output.frame, torch.sigmoid(output.mask_logits) * output.wrench_norm)
+    target_tcp = _in_tcp(targets.frame.to(pred_tcp.dtype), mask_t * targets.wrench / scale)
+    loss_wrench_tcp = (pred_tcp - target_tcp).abs().mean()
+    loss = w.frame * loss_frame + w.mask * loss_mask + w.wrench * loss_wrench + w.wrench_tcp * loss_wrench_tcp
     metrics: dict[str, float] = {}
     if config.has_regen:
         assert targets.regen_actions is not None  # checked above
@@ -113,6 +127,7 @@ def force_policy_loss(
             loss_frame=float(loss_frame.detach()),
             loss_mask=float(loss_mask.detach()),
             loss_wrench=float(loss_wrench.detach()),
+            loss_wrench_tcp=float(loss_wrench_tcp.detach()),
             mask_acc=float(correct.all(dim=-1).float().mean()),
             mask_acc_axis=float(correct.float().mean()),
             frame_err_deg=float(geodesic_angle_deg(output.frame, targets.frame).mean()),
