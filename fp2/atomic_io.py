@@ -1,11 +1,16 @@
-"""Atomic directory writes: fill a temporary sibling, then swap it into place (no torch import here)."""
+"""Atomic directory writes: fill a temporary sibling, then swap it into place (no torch import here).
+
+Temporaries are named ``.X.tmp-<pid>`` (being filled), ``.X.old-<pid>`` (the previous ``X`` during the
+swap) and ``.X.writing-<pid>`` (a dataset being recorded); :func:`remove_stale_temporaries` removes those
+of processes that are gone, so the next write of ``X`` cleans up after a killed one.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
-import tempfile
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 
@@ -16,7 +21,9 @@ def atomic_directory(target: str | os.PathLike[str]) -> Iterator[Path]:
     until then), on any exception it is removed. The one way FP2 writes a directory atomically."""
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+    remove_stale_temporaries(target.parent, target.name)
+    tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}")
+    tmp.mkdir()
     try:
         yield tmp
         replace_dir(tmp, target)
@@ -48,3 +55,39 @@ def write_files(root: Path, files: Mapping[str, bytes]) -> None:
         path = root / name
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(payload)
+
+
+_TEMPORARY = re.compile(r"^\.(?P<name>.+)\.(?P<kind>tmp|old|writing)-(?P<pid>\d+)$")
+
+
+def _process_gone(pid: int) -> bool:
+    if pid == os.getpid():  # called before this process makes its own: any such entry is a leftover
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    return False
+
+
+def remove_stale_temporaries(directory: str | os.PathLike[str], name: str | None = None) -> None:
+    """Remove the temporaries (of ``name`` only, if given) in ``directory`` whose process is gone.
+
+    A ``.X.old-<pid>`` whose ``X`` is missing is the last complete ``X`` of a swap that was killed
+    halfway, so it is moved back instead of removed."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        return
+    for entry in directory.iterdir():
+        m = _TEMPORARY.match(entry.name)
+        if m is None or (name is not None and m["name"] != name) or not _process_gone(int(m["pid"])):
+            continue
+        original = directory / m["name"]
+        if m["kind"] == "old" and not original.exists():
+            os.replace(entry, original)
+        elif entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry, ignore_errors=True)
+        else:
+            entry.unlink(missing_ok=True)

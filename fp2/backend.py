@@ -21,10 +21,12 @@ from typing import Any
 
 import torch
 
+from fp2.errors import FP2Error
+
 Batch = Mapping[str, Any]
 
 
-class BackendCapabilityError(NotImplementedError):
+class BackendCapabilityError(FP2Error, NotImplementedError):
     """The backend cannot produce what was asked (e.g. it has no separate action-expert latent)."""
 
 

@@ -22,6 +22,7 @@ from safetensors.torch import load_file, save_file
 
 from fp2 import __version__
 from fp2.atomic_io import atomic_directory, write_files
+from fp2.errors import FP2Error
 
 FORMAT_VERSION = 1
 CONFIG_FILE = "config.json"
@@ -29,7 +30,7 @@ WEIGHTS_FILE = "model.safetensors"
 STATS_FILE = "stats.safetensors"
 
 
-class CheckpointError(RuntimeError):
+class CheckpointError(FP2Error, RuntimeError):
     """A checkpoint directory is missing, of another type or version, truncated, or mismatched."""
 
 

@@ -14,8 +14,10 @@ import typing
 from collections.abc import Iterable, Mapping
 from typing import Any
 
+from fp2.errors import FP2Error
 
-class ConfigError(ValueError):
+
+class ConfigError(FP2Error, ValueError):
     """A config value or override is invalid; the message names the key and what was expected."""
 
 
@@ -62,7 +64,13 @@ def config_from_dict[C](cls: type[C], data: Mapping[str, Any], *, where: str = "
 def _coerce(tp: Any, value: Any, where: str) -> Any:
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
-    if dataclasses.is_dataclass(tp) and isinstance(value, Mapping):
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, Mapping):
+            keys = ", ".join(f.name for f in dataclasses.fields(tp))
+            raise ConfigError(
+                f"{where}: is a nested config ({tp.__name__}), not a value; got {value!r} "
+                f"(set one of its keys instead, e.g. {where.split('.', 1)[-1]}.<key>=...; keys: {keys})"
+            )
         return config_from_dict(tp, value, where=where)
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
@@ -100,6 +108,26 @@ def _coerce(tp: Any, value: Any, where: str) -> Any:
     return value
 
 
+def require_range(cfg: Any, **bounds: tuple[float | None, float | None]) -> None:
+    """Raise :class:`ConfigError` unless each named field of ``cfg`` lies within ``(low, high)``. Integer
+    bounds are inclusive (``steps=(1, None)``: at least 1), float bounds exclusive (a fraction
+    ``(0.0, 1.0)``, a learning rate ``(0.0, None)``). Configs call it in ``__post_init__``, so a bad value
+    fails before any work."""
+    for name, (low, high) in bounds.items():
+        value = getattr(cfg, name)
+        closed = isinstance(low if low is not None else high, int)
+        too_low = low is not None and (value < low if closed else value <= low)
+        too_high = high is not None and (value > high if closed else value >= high)
+        if too_low or too_high:
+            lo = "" if low is None else (f"[{low}" if closed else f"({low}")
+            want = (
+                (f">= {low}" if closed else f"> {low}")
+                if high is None
+                else f"in {lo}, {high}" + ("]" if closed else ")")
+            )
+            raise ConfigError(f"{type(cfg).__name__}.{name}: expected {want}, got {value!r}")
+
+
 def parse_override_value(text: str) -> Any:
     """``--set`` values are JSON when they parse as JSON (numbers, lists, true/false), else strings."""
     try:
@@ -125,5 +153,11 @@ def apply_overrides[C](cfg: C, overrides: Iterable[str]) -> C:
             raise ConfigError(
                 f"override {item!r}: unknown key {key!r} for {type(cfg).__name__}; known: {sorted(node)}"
             )
-        node[parts[-1]] = parse_override_value(raw)
+        value = parse_override_value(raw)
+        if isinstance(node[parts[-1]], dict) and not isinstance(value, dict):
+            raise ConfigError(
+                f"override {item!r}: {key!r} is a nested config, not a value; set one of its keys "
+                f"({', '.join(f'{key}.{k}' for k in sorted(node[parts[-1]]))})"
+            )
+        node[parts[-1]] = value
     return config_from_dict(type(cfg), data, where=type(cfg).__name__)

@@ -7,26 +7,30 @@ from pathlib import Path
 
 import typer
 
-SET_HELP = "Task parameter override key=value (repeatable), e.g. --set hole_clearance_m=0.0002"
+from fp2.cli.options import OVERWRITE
+
+SET_HELP = "Task parameter override key=value (repeatable), e.g. --set clearance_m=0.0002"
 
 
 def register(app: typer.Typer) -> None:
     @app.command()
     def demos(
         task: str = typer.Option(..., "--task", help="Task name (see `fp2 plugins`)."),
-        episodes: int = typer.Option(..., "--episodes", help="Successful episodes to record."),
+        episodes: int = typer.Option(..., "--episodes", min=1, help="Successful episodes to record."),
         out: Path = typer.Option(..., "--out", help="New dataset directory (LeRobotDataset v3)."),
         seed: int = typer.Option(0, "--seed", help="First seed (failed attempts are skipped)."),
         variant: str | None = typer.Option(None, "--variant", help="Held-out novel-object variant."),
-        image_size: int = typer.Option(64, "--image-size", help="Camera resolution (square)."),
+        image_size: int = typer.Option(64, "--image-size", min=8, help="Camera resolution (square)."),
         overrides: list[str] = typer.Option([], "--set", help=SET_HELP),
+        overwrite: bool = OVERWRITE,
     ) -> None:
         """Record scripted-expert demonstrations as a local LeRobotDataset v3 (PNG images, 50 Hz)."""
         from rich.progress import Progress
 
+        from fp2.output_dir import command_output
         from fp2_plugins.mujoco.demos import record_demos
 
-        with Progress() as bar:
+        with command_output(out, "fp2 demos", overwrite=overwrite), Progress() as bar:
             job = bar.add_task(f"demos {task}", total=episodes)
             result = record_demos(
                 task,
@@ -37,6 +41,7 @@ def register(app: typer.Typer) -> None:
                 overrides=overrides,
                 image_size=image_size,
                 progress=lambda saved, attempts: bar.update(job, completed=saved),
+                overwrite=True,  # command_output checked --out; the writer swaps the dataset into it
             )
         typer.echo(json.dumps(result))
 
@@ -46,12 +51,15 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(..., "--out", help="Output .mp4 path."),
         seed: int = typer.Option(0, "--seed"),
         variant: str | None = typer.Option(None, "--variant"),
-        size: int = typer.Option(256, "--size", help="Camera resolution (square)."),
+        size: int = typer.Option(256, "--size", min=8, help="Camera resolution (square)."),
         overrides: list[str] = typer.Option([], "--set", help=SET_HELP),
+        overwrite: bool = OVERWRITE,
     ) -> None:
         """Render one scripted-expert episode to mp4 (global | wrist camera side by side)."""
+        from fp2.output_dir import check_output_file
         from fp2_plugins.mujoco.video import render_expert_video
 
+        check_output_file(out, suffix=".mp4", overwrite=overwrite)
         result = render_expert_video(
             task, out, seed=seed, variant=variant, overrides=overrides, image_size=size
         )
@@ -60,7 +68,7 @@ def register(app: typer.Typer) -> None:
     @app.command("sim-check")
     def sim_check_cmd(
         task: str = typer.Option(..., "--task"),
-        trials: int = typer.Option(10, "--trials"),
+        trials: int = typer.Option(10, "--trials", min=1),
         seed: int = typer.Option(777, "--seed"),
         variant: str | None = typer.Option(None, "--variant"),
         overrides: list[str] = typer.Option([], "--set", help=SET_HELP),

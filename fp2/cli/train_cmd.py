@@ -7,7 +7,9 @@ from pathlib import Path
 
 import typer
 
+from fp2.cli.options import BATCH, DATASETS, LR, OVERWRITE, SEED, STEPS
 from fp2.config import apply_overrides
+from fp2.output_dir import command_output, inputs
 
 
 def _train_config(base, steps: int | None, batch_size: int | None, lr: float | None, seed: int | None):
@@ -19,13 +21,6 @@ def _train_config(base, steps: int | None, batch_size: int | None, lr: float | N
         if v is not None
     }
     return replace(base, **changes)
-
-
-STEPS = typer.Option(None, "--steps", help="Optimiser steps (default: the stage's).")
-BATCH = typer.Option(None, "--batch-size")
-LR = typer.Option(None, "--lr")
-SEED = typer.Option(None, "--seed")
-DATASETS = typer.Option(..., "--dataset", help="Local LeRobotDataset directory (repeatable).")
 
 
 def register(app: typer.Typer) -> None:
@@ -44,6 +39,7 @@ def register(app: typer.Typer) -> None:
         lr: float | None = LR,
         seed: int | None = SEED,
         overrides: list[str] = typer.Option([], "--set", help="Toy RFM config override key=value."),
+        overwrite: bool = OVERWRITE,
     ) -> None:
         """Stage 0 (sim only): train the toy RFM from scratch on demos of several tasks."""
         from fp2.config import parse_override_value
@@ -57,9 +53,10 @@ def register(app: typer.Typer) -> None:
             key, _, value = item.partition("=")
             toy[key] = parse_override_value(value)
         base = TrainConfig(steps=2000, batch_size=32, lr=1e-3, warmup_steps=100)
-        result = pretrain_toy(
-            dataset, out, config=_train_config(base, steps, batch_size, lr, seed), toy_overrides=toy
-        )
+        config = _train_config(base, steps, batch_size, lr, seed)
+        reads = inputs("--dataset", dataset)
+        with command_output(out, "fp2 pretrain", reads=reads, overwrite=overwrite):
+            result = pretrain_toy(dataset, out, config=config, toy_overrides=toy)
         typer.echo(json.dumps({"out": str(out), "final_loss": result.final_loss, "steps": result.steps}))
 
     @app.command()
@@ -75,6 +72,7 @@ def register(app: typer.Typer) -> None:
         batch_size: int | None = BATCH,
         lr: float | None = LR,
         seed: int | None = SEED,
+        overwrite: bool = OVERWRITE,
     ) -> None:
         """Stage 1: task-adapt a backend on its native inputs (no force) with LoRA or full fine-tuning."""
         from dataclasses import replace
@@ -83,7 +81,9 @@ def register(app: typer.Typer) -> None:
 
         cfg = AdaptConfig(lora_rank=lora_rank, full=full)
         cfg = replace(cfg, train=_train_config(cfg.train, steps, batch_size, lr, seed))
-        result = adapt_backend(backend, base, dataset, out, config=cfg, tiny=tiny)
+        reads = inputs("--dataset", dataset) + inputs("--base", [base])
+        with command_output(out, "fp2 adapt", reads=reads, overwrite=overwrite):
+            result = adapt_backend(backend, base, dataset, out, config=cfg, tiny=tiny)
         typer.echo(
             json.dumps(
                 {
@@ -110,6 +110,7 @@ def register(app: typer.Typer) -> None:
             False, "--save-decoder", help="Also keep the reconstruction decoder."
         ),
         overrides: list[str] = typer.Option([], "--set", help="CompressorStageConfig override key=value."),
+        overwrite: bool = OVERWRITE,
     ) -> None:
         """Stage 2: cache the frozen RFM's tokens at 2 Hz and train the context compressor ψ."""
         from dataclasses import replace
@@ -123,7 +124,9 @@ def register(app: typer.Typer) -> None:
             )
         cfg = apply_overrides(CompressorStageConfig(), overrides)
         cfg = replace(cfg, train=_train_config(cfg.train, steps, batch_size, lr, seed))
-        report = train_compressor_stage(adapted, dataset, out, config=cfg, save_decoder_too=save_decoder)
+        reads = inputs("--dataset", dataset) + inputs("--adapted", [adapted])
+        with command_output(out, "fp2 train compressor", reads=reads, overwrite=overwrite):
+            report = train_compressor_stage(adapted, dataset, out, config=cfg, save_decoder_too=save_decoder)
         typer.echo(json.dumps(report))
 
     @train_app.command("force-policy")
@@ -137,6 +140,7 @@ def register(app: typer.Typer) -> None:
         lr: float | None = LR,
         seed: int | None = SEED,
         overrides: list[str] = typer.Option([], "--set", help="ForcePolicyStageConfig override key=value."),
+        overwrite: bool = OVERWRITE,
     ) -> None:
         """Stage 3: train π_F on labels recovered from the demos (RFM and ψ frozen)."""
         from dataclasses import replace
@@ -145,7 +149,9 @@ def register(app: typer.Typer) -> None:
 
         cfg = apply_overrides(replace(ForcePolicyStageConfig(), variant=variant), overrides)
         cfg = replace(cfg, train=_train_config(cfg.train, steps, batch_size, lr, seed))
-        report = train_force_policy_stage(compressor, dataset, out, config=cfg)
+        reads = inputs("--dataset", dataset) + inputs("--compressor", [compressor])
+        with command_output(out, "fp2 train force-policy", reads=reads, overwrite=overwrite):
+            report = train_force_policy_stage(compressor, dataset, out, config=cfg)
         typer.echo(json.dumps(report))
 
     @app.command()
@@ -153,7 +159,7 @@ def register(app: typer.Typer) -> None:
         task: str | None = typer.Option(
             None, "--task", help="Generate expert demos of this task and score labels."
         ),
-        episodes: int = typer.Option(5, "--episodes"),
+        episodes: int = typer.Option(5, "--episodes", min=1),
         seed: int = typer.Option(0, "--seed"),
         dataset: Path | None = typer.Option(
             None, "--dataset", help="Label this dataset and write labels beside it."

@@ -10,9 +10,10 @@ from typing import Any
 import numpy as np
 
 from fp2.datasets.features import WRENCH_KEY
+from fp2.errors import FP2Error
 
 
-class DatasetError(ValueError):
+class DatasetError(FP2Error, ValueError):
     """A dataset lacks a required feature or holds invalid values; the message names episode and key."""
 
 

@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from fp2.atomic_io import remove_stale_temporaries, replace_dir
+
 
 class DemoWriter:
     """Collects frames episode by episode; the dataset appears at ``root`` only after :meth:`close`.
@@ -43,8 +45,7 @@ class DemoWriter:
             )
         self._features = features
         self._tmp = self.root.with_name(f".{self.root.name}.writing-{os.getpid()}")
-        if self._tmp.exists():
-            shutil.rmtree(self._tmp)
+        remove_stale_temporaries(self.root.parent, self.root.name)  # a killed recording's leftovers
         self._tmp.parent.mkdir(parents=True, exist_ok=True)
         self.dataset = LeRobotDataset.create(
             repo_id or f"local/{self.root.name}",
@@ -103,9 +104,7 @@ class DemoWriter:
         if self.num_episodes == 0:
             self.abort()
             raise ValueError(f"DemoWriter: no episode was saved; nothing written to {self.root}")
-        if self.root.exists():
-            shutil.rmtree(self.root)
-        os.replace(self._tmp, self.root)
+        replace_dir(self._tmp, self.root)
         self._closed = True
         return self.root
 

@@ -37,7 +37,9 @@ class EvalSpec:
 def read_run(run: str | os.PathLike[str]) -> dict[str, Any]:
     path = Path(run) / RUN_FILE
     if not path.is_file():
-        raise FileNotFoundError(f"--run {run}: no {RUN_FILE} (train with `fp2 pipeline` first)")
+        from fp2.checkpoint import CheckpointError
+
+        raise CheckpointError(f"--run {run}: no {RUN_FILE} (train with `fp2 pipeline` first)")
     return json.loads(path.read_text())
 
 

@@ -15,6 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from fp2.errors import FP2Error
 from fp2.force_policy.config import ForcePolicyConfig
 from fp2.force_policy.encoders import WristImageEncoder, build_context_encoder
 from fp2.force_policy.normalization import NormalizationStats, proprio_features
@@ -24,7 +25,7 @@ _HEAD_DIM = 18  # rot6d (6) | mask logits (6) | normalised wrench (6)
 _IDENTITY_6D = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
 
 
-class ForcePolicyCapabilityError(RuntimeError):
+class ForcePolicyCapabilityError(FP2Error, RuntimeError):
     """An output this variant does not produce was asked for (``regen_actions`` without a regen head)."""
 
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fp2.errors import FP2Error
 from fp2.labels.config import InteractionMode, LabelConfig
 from fp2.labels.frames import (
     contact_normal,
@@ -36,7 +37,7 @@ from fp2.labels.twist import twist_from_pose
 _NEVER = np.iinfo(np.int64).max
 
 
-class LabelError(ValueError):
+class LabelError(FP2Error, ValueError):
     """Inputs to label recovery (or stored labels) are malformed; the message names what and why."""
 
 

@@ -12,6 +12,7 @@ from typing import Any
 
 import pluggy
 
+from fp2.errors import FP2Error
 from fp2.plugins import hookspecs
 from fp2.plugins.specs import BackendSpec, RobotSpec, TaskSpec, _Spec
 
@@ -28,11 +29,11 @@ _HOOK_FOR_KIND = {
 }
 
 
-class PluginError(RuntimeError):
+class PluginError(FP2Error, RuntimeError):
     """A plugin failed to load, registered a bad spec, or clashes with another plugin."""
 
 
-class UnknownNameError(KeyError):
+class UnknownNameError(FP2Error, KeyError):
     """No plugin registered the requested backend/task/robot name."""
 
     def __str__(self) -> str:  # KeyError quotes its message otherwise

@@ -28,6 +28,7 @@ from fp2.compressor import (
     save_compressor,
     save_decoder,
 )
+from fp2.config import require_range
 from fp2.training.data import load_dataset, split_episodes
 from fp2.training.loop import TrainConfig, train
 from fp2.training.rfm_stages import adapted_backend_name, load_adapted_backend
@@ -45,6 +46,9 @@ class CompressorStageConfig:
     rfm_stride: int = 25  # frames between RFM calls: 25 = 2 Hz at 50 fps
     held_out_fraction: float = 0.2
     train: TrainConfig = TrainConfig(steps=800, batch_size=32, lr=1e-3, warmup_steps=50)  # noqa: RUF009
+
+    def __post_init__(self) -> None:
+        require_range(self, held_out_fraction=(0.0, 1.0), rfm_stride=(1, None), latent_dim=(1, None))
 
 
 class _Reconstructor(torch.nn.Module):

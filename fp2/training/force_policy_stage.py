@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from fp2.compressor import load_compressor
+from fp2.config import require_range
 from fp2.datasets import require_wrench
 from fp2.force_policy import (
     ForcePolicy,
@@ -45,6 +46,9 @@ class ForcePolicyStageConfig:
     label_task: str | None = None  # label config preset; None = infer from the dataset's instruction
     regen_horizon: int = 16
     train: TrainConfig = TrainConfig(steps=1500, batch_size=64, lr=1e-3, warmup_steps=50)  # noqa: RUF009
+
+    def __post_init__(self) -> None:
+        require_range(self, held_out_fraction=(0.0, 1.0), history_steps=(1, None), latency_frames=(0, None))
 
 
 @dataclass(frozen=True)

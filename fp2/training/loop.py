@@ -27,6 +27,7 @@ from typing import Any
 import torch
 from safetensors.torch import load_file, save_file
 
+from fp2.config import require_range
 from fp2.training.data import collate
 
 RESUME_DIR = ".resume"
@@ -43,6 +44,10 @@ class TrainConfig:
     seed: int = 0
     checkpoint_every: int = 200  # steps between resume checkpoints (0 = never)
     log_every: int = 10
+
+    def __post_init__(self) -> None:
+        require_range(self, steps=(1, None), batch_size=(1, None), lr=(0.0, None), log_every=(1, None))
+        require_range(self, warmup_steps=(0, None), checkpoint_every=(0, None), weight_decay=(0, None))
 
 
 @dataclass

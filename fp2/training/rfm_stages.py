@@ -149,15 +149,28 @@ def adapt_backend(
     return result
 
 
-def load_adapted_backend(directory: str | os.PathLike[str]) -> RFMBackend:
-    """The frozen stage-1 backend from ``directory`` (base + adapter, or full weights)."""
+def read_adapted_header(directory: str | os.PathLike[str]) -> dict[str, Any]:
+    """``fp2_adapted.json`` of a stage-1 output, checked (a clear error for a missing or foreign one)."""
     d = Path(directory)
     path = d / ADAPTED_FILE
     if not path.is_file():
         raise CheckpointError(f"adapted backend {d}: missing {ADAPTED_FILE} (run `fp2 adapt` first)")
-    header = json.loads(path.read_text())
-    if header.get("type") != ADAPTED_TYPE:
-        raise CheckpointError(f"adapted backend {d}: {ADAPTED_FILE} has type {header.get('type')!r}")
+    try:
+        header = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise CheckpointError(f"adapted backend {d}: {ADAPTED_FILE} is not valid JSON ({e})") from e
+    if not isinstance(header, dict) or header.get("type") != ADAPTED_TYPE:
+        kind = header.get("type") if isinstance(header, dict) else None
+        raise CheckpointError(
+            f"adapted backend {d}: {ADAPTED_FILE} has type {kind!r}, expected {ADAPTED_TYPE!r}"
+        )
+    return header
+
+
+def load_adapted_backend(directory: str | os.PathLike[str]) -> RFMBackend:
+    """The frozen stage-1 backend from ``directory`` (base + adapter, or full weights)."""
+    d = Path(directory)
+    header = read_adapted_header(d)
     spec = get_plugin_manager().backend(header["backend"])
     if header["mode"] == "lora":
         if header["base"] is None or not Path(header["base"]).exists():
@@ -170,7 +183,7 @@ def load_adapted_backend(directory: str | os.PathLike[str]) -> RFMBackend:
 
 
 def adapted_backend_name(directory: str | os.PathLike[str]) -> str:
-    return json.loads((Path(directory) / ADAPTED_FILE).read_text())["backend"]
+    return str(read_adapted_header(directory)["backend"])
 
 
 def _paths(datasets: Sequence[str | os.PathLike[str]]) -> list[str]:

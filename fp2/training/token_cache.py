@@ -25,7 +25,7 @@ from safetensors import safe_open
 from safetensors.torch import save_file
 
 from fp2.backend import RFMBackend
-from fp2.checkpoint import atomic_directory
+from fp2.checkpoint import CheckpointError, atomic_directory
 from fp2.training.data import LoadedDataset, collate
 
 INDEX_FILE = "index.json"
@@ -116,7 +116,7 @@ class TokenCache:
         self.root = Path(directory)
         path = self.root / INDEX_FILE
         if not path.is_file():
-            raise FileNotFoundError(f"token cache {self.root}: missing {INDEX_FILE} (run stage 2 first)")
+            raise CheckpointError(f"token cache {self.root}: missing {INDEX_FILE} (run stage 2 first)")
         self.index = json.loads(path.read_text())
         self._handles = [safe_open(str(self.root / s["file"]), framework="pt") for s in self.index["shards"]]
         counts = [s["count"] for s in self.index["shards"]]

@@ -26,6 +26,7 @@ def record_demos(
     image_size: int = 64,
     max_attempts_factor: int = 3,
     progress: Callable[[int, int], None] | None = None,
+    overwrite: bool = False,
 ) -> dict[str, Any]:
     """Write ``episodes`` successful expert episodes (seeds ``seed``, ``seed + 1``, ...) to ``out``.
 
@@ -46,7 +47,9 @@ def record_demos(
     }
     saved, attempts, seeds, failed = 0, 0, [], []
     try:
-        with DemoWriter(out, features=features, fps=50, robot_type="fp2_sim_panda") as writer:
+        with DemoWriter(
+            out, features=features, fps=50, robot_type="fp2_sim_panda", overwrite=overwrite
+        ) as writer:
 
             def add(rec: StepRecord) -> None:
                 obs = rec.observation

@@ -15,10 +15,14 @@ def write_mp4(frames: Sequence[np.ndarray], out: str | os.PathLike[str], fps: in
 
     if not frames:
         raise ValueError("write_mp4: no frames")
+    from fp2.atomic_io import remove_stale_temporaries
+
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(path.parent, path.name)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")  # an interrupted render never leaves half a file
     h, w = frames[0].shape[:2]
-    with av.open(str(path), mode="w") as container:
+    with av.open(str(tmp), mode="w", format="mp4") as container:
         stream = container.add_stream("libx264", rate=fps)
         stream.width, stream.height = w - w % 2, h - h % 2
         stream.pix_fmt = "yuv420p"
@@ -28,6 +32,7 @@ def write_mp4(frames: Sequence[np.ndarray], out: str | os.PathLike[str], fps: in
                 container.mux(packet)
         for packet in stream.encode():
             container.mux(packet)
+    os.replace(tmp, path)
     return path
 
 
