@@ -28,6 +28,7 @@ FORMAT_VERSION = 1
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
 STATS_FILE = "stats.safetensors"
+HEADER_KEYS = frozenset({"type", "format_version", "fp2_version", "config", "meta"})
 
 
 class CheckpointError(FP2Error, RuntimeError):
@@ -74,23 +75,41 @@ def write_checkpoint(
     return target
 
 
+def read_json_object(path: Path, *, where: str, hint: str = "") -> dict[str, Any]:
+    """A JSON-object file of an artefact; :class:`CheckpointError` ``"<where>: missing <name><hint>"``,
+    ``"... is not valid JSON"`` or ``"... is not a JSON object"`` otherwise."""
+    if not path.is_file():
+        raise CheckpointError(f"{where}: missing {path.name}{hint}")
+    try:
+        value = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise CheckpointError(f"{where}: {path.name} is not valid JSON ({e})") from e
+    if not isinstance(value, dict):
+        raise CheckpointError(f"{where}: {path.name} is not a JSON object")
+    return value
+
+
 def read_header(directory: str | os.PathLike[str], *, expected_type: str | None = None) -> dict[str, Any]:
     """Read and validate ``config.json``: existence, JSON, type and format version."""
     d = Path(directory)
-    cfg_path = d / CONFIG_FILE
     if not d.is_dir():
         raise CheckpointError(f"checkpoint {d}: not a directory")
-    if not cfg_path.is_file():
-        raise CheckpointError(f"checkpoint {d}: missing {CONFIG_FILE}")
-    try:
-        header = json.loads(cfg_path.read_text())
-    except json.JSONDecodeError as e:
-        raise CheckpointError(f"checkpoint {d}: {CONFIG_FILE} is not valid JSON ({e})") from e
-    if not isinstance(header, dict) or "type" not in header:
+    header = read_json_object(d / CONFIG_FILE, where=f"checkpoint {d}")
+    if "type" not in header:
         raise CheckpointError(f"checkpoint {d}: {CONFIG_FILE} has no 'type' key (not an fp2 checkpoint?)")
     if expected_type is not None and header["type"] != expected_type:
         raise CheckpointError(f"checkpoint {d}: is of type {header['type']!r}, expected {expected_type!r}")
+    unknown = sorted(set(header) - HEADER_KEYS)
+    if unknown:
+        raise CheckpointError(
+            f"checkpoint {d}: {CONFIG_FILE} has unknown key(s) {unknown}; expected only {sorted(HEADER_KEYS)}"
+        )
     version = header.get("format_version")
+    if isinstance(version, str):
+        raise CheckpointError(
+            f"checkpoint {d}: {CONFIG_FILE} format_version is the string {version!r}; "
+            f"expected the integer {FORMAT_VERSION}"
+        )
     if version != FORMAT_VERSION:
         raise CheckpointError(
             f"checkpoint {d}: format_version {version!r} is not supported (this fp2 reads {FORMAT_VERSION}); "

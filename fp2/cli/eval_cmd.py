@@ -53,14 +53,14 @@ def register(app: typer.Typer) -> None:
         overwrite: bool = OVERWRITE,
     ) -> None:
         """Demos → pretrain (toy) → adapt → ψ → π_F → eval foundation alone vs FP2 → report."""
-        from fp2.evaluation.pipeline import PipelineConfig, run_pipeline
-
-        cfg = PipelineConfig.quick(task) if quick else PipelineConfig(task)
-        kw = {"backend": backend, "workers": workers} | ({"eval_trials": trials} if trials else {})
         from dataclasses import replace
 
-        cfg = replace(cfg, **kw)
         with command_output(out, "fp2 pipeline", overwrite=overwrite):
+            from fp2.evaluation.pipeline import PipelineConfig, run_pipeline
+
+            cfg = PipelineConfig.quick(task) if quick else PipelineConfig(task)
+            kw = {"backend": backend, "workers": workers} | ({"eval_trials": trials} if trials else {})
+            cfg = replace(cfg, **kw)
             report = run_pipeline(cfg, out, log=lambda m: typer.echo(m, err=True))
         keys = ("task", "foundation", "fp2")
         typer.echo(json.dumps({k: report[k] for k in keys}) if as_json else json.dumps(report, indent=2))

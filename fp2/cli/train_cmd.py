@@ -42,20 +42,20 @@ def register(app: typer.Typer) -> None:
         overwrite: bool = OVERWRITE,
     ) -> None:
         """Stage 0 (sim only): train the toy RFM from scratch on demos of several tasks."""
-        from fp2.config import parse_override_value
-        from fp2.training.loop import TrainConfig
-        from fp2.training.rfm_stages import pretrain_toy
-
-        if backend != "toy":
-            raise typer.BadParameter(f"--backend {backend}: stage 0 exists only for the toy RFM (sim)")
-        toy = {}
-        for item in overrides:
-            key, _, value = item.partition("=")
-            toy[key] = parse_override_value(value)
-        base = TrainConfig(steps=2000, batch_size=32, lr=1e-3, warmup_steps=100)
-        config = _train_config(base, steps, batch_size, lr, seed)
         reads = inputs("--dataset", dataset)
         with command_output(out, "fp2 pretrain", reads=reads, overwrite=overwrite):
+            from fp2.config import parse_override_value
+            from fp2.training.loop import TrainConfig
+            from fp2.training.rfm_stages import pretrain_toy
+
+            if backend != "toy":
+                raise typer.BadParameter(f"--backend {backend}: stage 0 exists only for the toy RFM (sim)")
+            toy = {}
+            for item in overrides:
+                key, _, value = item.partition("=")
+                toy[key] = parse_override_value(value)
+            base = TrainConfig(steps=2000, batch_size=32, lr=1e-3, warmup_steps=100)
+            config = _train_config(base, steps, batch_size, lr, seed)
             result = pretrain_toy(dataset, out, config=config, toy_overrides=toy)
         typer.echo(json.dumps({"out": str(out), "final_loss": result.final_loss, "steps": result.steps}))
 
@@ -75,14 +75,14 @@ def register(app: typer.Typer) -> None:
         overwrite: bool = OVERWRITE,
     ) -> None:
         """Stage 1: task-adapt a backend on its native inputs (no force) with LoRA or full fine-tuning."""
-        from dataclasses import replace
-
-        from fp2.training.rfm_stages import AdaptConfig, adapt_backend
-
-        cfg = AdaptConfig(lora_rank=lora_rank, full=full)
-        cfg = replace(cfg, train=_train_config(cfg.train, steps, batch_size, lr, seed))
         reads = inputs("--dataset", dataset) + inputs("--base", [base])
         with command_output(out, "fp2 adapt", reads=reads, overwrite=overwrite):
+            from dataclasses import replace
+
+            from fp2.training.rfm_stages import AdaptConfig, adapt_backend
+
+            cfg = AdaptConfig(lora_rank=lora_rank, full=full)
+            cfg = replace(cfg, train=_train_config(cfg.train, steps, batch_size, lr, seed))
             result = adapt_backend(backend, base, dataset, out, config=cfg, tiny=tiny)
         typer.echo(
             json.dumps(
@@ -113,19 +113,19 @@ def register(app: typer.Typer) -> None:
         overwrite: bool = OVERWRITE,
     ) -> None:
         """Stage 2: cache the frozen RFM's tokens at 2 Hz and train the context compressor ψ."""
-        from dataclasses import replace
-
-        from fp2.training.compressor_stage import CompressorStageConfig, train_compressor_stage
-        from fp2.training.rfm_stages import adapted_backend_name
-
-        if adapted_backend_name(adapted) != backend:
-            raise typer.BadParameter(
-                f"--backend {backend}: {adapted} was adapted from {adapted_backend_name(adapted)!r}"
-            )
-        cfg = apply_overrides(CompressorStageConfig(), overrides)
-        cfg = replace(cfg, train=_train_config(cfg.train, steps, batch_size, lr, seed))
         reads = inputs("--dataset", dataset) + inputs("--adapted", [adapted])
         with command_output(out, "fp2 train compressor", reads=reads, overwrite=overwrite):
+            from dataclasses import replace
+
+            from fp2.training.compressor_stage import CompressorStageConfig, train_compressor_stage
+            from fp2.training.rfm_stages import adapted_backend_name
+
+            if adapted_backend_name(adapted) != backend:
+                raise typer.BadParameter(
+                    f"--backend {backend}: {adapted} was adapted from {adapted_backend_name(adapted)!r}"
+                )
+            cfg = apply_overrides(CompressorStageConfig(), overrides)
+            cfg = replace(cfg, train=_train_config(cfg.train, steps, batch_size, lr, seed))
             report = train_compressor_stage(adapted, dataset, out, config=cfg, save_decoder_too=save_decoder)
         typer.echo(json.dumps(report))
 
@@ -143,14 +143,14 @@ def register(app: typer.Typer) -> None:
         overwrite: bool = OVERWRITE,
     ) -> None:
         """Stage 3: train π_F on labels recovered from the demos (RFM and ψ frozen)."""
-        from dataclasses import replace
-
-        from fp2.training.force_policy_stage import ForcePolicyStageConfig, train_force_policy_stage
-
-        cfg = apply_overrides(replace(ForcePolicyStageConfig(), variant=variant), overrides)
-        cfg = replace(cfg, train=_train_config(cfg.train, steps, batch_size, lr, seed))
         reads = inputs("--dataset", dataset) + inputs("--compressor", [compressor])
         with command_output(out, "fp2 train force-policy", reads=reads, overwrite=overwrite):
+            from dataclasses import replace
+
+            from fp2.training.force_policy_stage import ForcePolicyStageConfig, train_force_policy_stage
+
+            cfg = apply_overrides(replace(ForcePolicyStageConfig(), variant=variant), overrides)
+            cfg = replace(cfg, train=_train_config(cfg.train, steps, batch_size, lr, seed))
             report = train_force_policy_stage(compressor, dataset, out, config=cfg)
         typer.echo(json.dumps(report))
 

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import json
+import logging
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -43,9 +47,50 @@ def open_dataset(root: str | os.PathLike[str], **kwargs: Any) -> Any:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     path = Path(root)
-    if not (path / "meta" / "info.json").is_file():
+    info = path / "meta" / "info.json"
+    if not info.is_file():
         raise DatasetError(f"dataset {path}: not a LeRobotDataset v3 directory (no meta/info.json)")
-    return LeRobotDataset(f"local/{path.name}", root=path, **kwargs)
+    try:
+        json.loads(info.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise DatasetError(f"dataset {path}: meta/info.json is not valid JSON ({e})") from e
+    with _quiet_loaders():
+        try:
+            return LeRobotDataset(f"local/{path.name}", root=path, **kwargs)
+        except Exception as e:  # the loader's errors (arrow, datasets) say neither dataset nor file
+            raise DatasetError(f"dataset {path}: cannot be read: {_root_cause(e)}") from e
+
+
+@contextlib.contextmanager
+def _quiet_loaders() -> Iterator[None]:
+    """Mute loose log lines of the loaders while a dataset opens: their errors come back as one
+    DatasetError, and FP2 datasets store PNG frames, so lerobot's video-decoder probe is noise."""
+    loggers = [logging.getLogger(n) for n in ("datasets", "lerobot.utils.import_utils")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        for lg, level in zip(loggers, levels, strict=True):
+            lg.setLevel(level)
+
+
+def _root_cause(error: BaseException) -> str:
+    while error.__cause__ is not None or error.__context__ is not None:
+        error = error.__cause__ or error.__context__  # type: ignore[assignment]
+    return f"{type(error).__name__}: {error}"
+
+
+def _data_columns(root: Path) -> set[str]:
+    """Column names the data parquet files actually hold (info.json may declare more)."""
+    import pyarrow.parquet as pq
+
+    names: set[str] | None = None
+    for f in sorted((root / "data").rglob("*.parquet")):
+        cols = set(pq.read_schema(f).names)
+        names = cols if names is None else names & cols
+    return names or set()
 
 
 def load_episode_arrays(root_or_dataset: Any, keys: tuple[str, ...] | None = None) -> list[EpisodeArrays]:
@@ -59,6 +104,13 @@ def load_episode_arrays(root_or_dataset: Any, keys: tuple[str, ...] | None = Non
     for key in keys:
         if key not in features:
             raise DatasetError(f"dataset {ds.root}: has no feature {key!r} (has {sorted(features)})")
+    stored = _data_columns(Path(ds.root))
+    absent = [k for k in keys if k not in stored]
+    if stored and absent:
+        raise DatasetError(
+            f"dataset {ds.root}: meta/info.json declares {absent} but the data files under data/ have no "
+            f"such column (they have {sorted(stored)})"
+        )
     table = ds.hf_dataset.with_format("numpy")
     episode_index = np.asarray(table["episode_index"])
     task_index = np.asarray(table["task_index"])

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -39,6 +40,8 @@ class TrialResult:
     latency_ms: dict[str, float] = field(default_factory=dict)
     safety_events: dict[str, int] = field(default_factory=dict)
     steps: int = 0
+    # Safety-layer events and log messages of this trial: {"trial", "step", "time_s", "kind", "detail"}.
+    safety_log: list[dict[str, Any]] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
@@ -58,6 +61,8 @@ class MethodSummary:
     contact_phase_rate: float
     failures: dict[str, int]
     latency_ms: dict[str, float]
+    safety_events: dict[str, int] = field(default_factory=dict)  # summed over trials, by kind
+    trials_with_safety_events: int = 0
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
@@ -100,6 +105,8 @@ def summarize(
         contact_phase_rate=float(np.mean([r.reached_contact_phase for r in results])),
         failures=failures,
         latency_ms={k: float(np.median(v)) for k, v in latency.items()},
+        safety_events=dict(sum((Counter(r.safety_events) for r in results), Counter())),
+        trials_with_safety_events=sum(bool(r.safety_events) for r in results),
     )
 
 

@@ -63,6 +63,10 @@ def summary_markdown(summaries: Mapping[str, MethodSummary], *, title: str, cr_t
             lines.append(
                 f"| {name} | " + " | ".join(f"{s.latency_ms.get(k, float('nan')):.3f}" for k in keys) + " |"
             )
+    lines += ["", "Safety-layer events (per-trial records in trials_*.json, `safety_log`):", ""]
+    for name, s in summaries.items():
+        kinds = ", ".join(f"{k} × {n}" for k, n in sorted(s.safety_events.items())) or "none"
+        lines.append(f"- {name}: {kinds} ({s.trials_with_safety_events} of {s.trials} trials)")
     return "\n".join(lines) + "\n"
 
 

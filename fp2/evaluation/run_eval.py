@@ -8,6 +8,7 @@ thread each) in deterministic sim time, so results do not depend on machine load
 from __future__ import annotations
 
 import json
+import logging
 import multiprocessing as mp
 import os
 from collections import Counter
@@ -20,6 +21,7 @@ import numpy as np
 from fp2.evaluation.records import TrialResult
 
 RUN_FILE = "run.json"
+MAX_SAFETY_RECORDS = 100  # per trial and kind of record: a chattering fault must not bloat the JSON
 
 
 @dataclass(frozen=True)
@@ -35,12 +37,54 @@ class EvalSpec:
 
 
 def read_run(run: str | os.PathLike[str]) -> dict[str, Any]:
-    path = Path(run) / RUN_FILE
-    if not path.is_file():
-        from fp2.checkpoint import CheckpointError
+    from fp2.checkpoint import CheckpointError, read_json_object
 
-        raise CheckpointError(f"--run {run}: no {RUN_FILE} (train with `fp2 pipeline` first)")
-    return json.loads(path.read_text())
+    hint = " (train with `fp2 pipeline` first)"
+    info = read_json_object(Path(run) / RUN_FILE, where=f"--run {run}", hint=hint)
+    missing = [k for k in ("adapted", "compressor", "force_policies", "demos") if k not in info]
+    if missing:
+        raise CheckpointError(f"--run {run}: {RUN_FILE} lacks {missing}")
+    return info
+
+
+def check_run(spec: EvalSpec) -> None:
+    """Before any worker starts: the run's artefacts exist, and each was trained on the one before it
+    (fingerprints recorded by stages 2 and 3 match the artefacts the run points at)."""
+    from fp2.checkpoint import CheckpointError, read_header
+    from fp2.fingerprint import tree_fingerprint
+    from fp2.training.rfm_stages import adapted_fingerprint
+
+    run, root = read_run(spec.run), Path(spec.run)
+    adapted = root / run["adapted"]
+    adapted_fp = adapted_fingerprint(adapted)
+    if spec.task not in run["demos"]:
+        raise CheckpointError(
+            f"--run {spec.run}: has no demos of task {spec.task!r} (has {sorted(run['demos'])})"
+        )
+    if spec.method == "foundation":
+        return
+    compressor = root / run["compressor"] / "compressor"
+    recorded = read_header(compressor).get("meta", {}).get("adapted_fingerprint")
+    if recorded is not None and recorded != adapted_fp:
+        raise CheckpointError(
+            f"--run {spec.run}: ψ {compressor} was trained on an adapted backend with fingerprint "
+            f"{recorded}, but the run's {adapted} has {adapted_fp}; retrain stage 2"
+        )
+    policies = run["force_policies"]
+    if spec.policy_variant not in policies:
+        raise CheckpointError(
+            f"--policy-variant {spec.policy_variant}: not in {spec.run} (has {sorted(policies)})"
+        )
+    policy = root / policies[spec.policy_variant]
+    meta_path = policy / "fp2_stage3.json"
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    compressor_fp = tree_fingerprint(compressor)
+    if meta.get("compressor_fingerprint") not in (None, compressor_fp):
+        raise CheckpointError(
+            f"--run {spec.run}: π_F {policy} was trained with a ψ of fingerprint "
+            f"{meta['compressor_fingerprint']}, but the run's {compressor} has {compressor_fp}; "
+            "retrain stage 3"
+        )
 
 
 _WORKER: dict[str, Any] = {}
@@ -66,9 +110,31 @@ def _load_stack(spec: EvalSpec) -> Any:
     return PolicyStack(backend, compressor, policy, instruction=task_module(spec.task).INSTRUCTION)
 
 
+class _SafetyLogCapture(logging.Handler):
+    """Keeps the safety layer's log messages for the trial record instead of loose stderr lines."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.INFO)
+        self.messages: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.messages.append(record.getMessage())
+
+
 def _init_worker(spec: EvalSpec) -> None:
+    # A start-up error is kept and raised by every trial, so it ends the run at once; an initializer
+    # that raises would make the pool respawn the worker forever.
+    _WORKER.clear()
     _WORKER["spec"] = spec
-    _WORKER["stack"] = _load_stack(spec)
+    capture = _SafetyLogCapture()
+    safety_logger = logging.getLogger("fp2.control.safety")
+    safety_logger.addHandler(capture)
+    safety_logger.propagate = False
+    _WORKER["safety_log"] = capture
+    try:
+        _WORKER["stack"] = _load_stack(spec)
+    except Exception as e:
+        _WORKER["error"] = e
 
 
 def _run_trial(args: tuple[int, int]) -> TrialResult:
@@ -78,8 +144,12 @@ def _run_trial(args: tuple[int, int]) -> TrialResult:
     from fp2.runtime import RuntimeConfig, run_episode
     from fp2_plugins.mujoco.tasks import make_task_env
 
+    if "error" in _WORKER:
+        raise _WORKER["error"]
     trial, seed = args
     spec: EvalSpec = _WORKER["spec"]
+    capture: _SafetyLogCapture = _WORKER["safety_log"]
+    capture.messages.clear()
     env = make_task_env(
         spec.task, spec.overrides, spec.variant, render_images=True, image_size=spec.image_size
     )
@@ -97,6 +167,12 @@ def _run_trial(args: tuple[int, int]) -> TrialResult:
     finally:
         robot.close()
     summary = log.meta.get("robot", {})
+    safety_log = [
+        {"trial": trial, **{k: e[k] for k in ("step", "time_s", "kind", "detail")}}
+        for e in log.events
+        if e["source"] == "safety"
+    ][:MAX_SAFETY_RECORDS]
+    safety_log += [{"trial": trial, "message": m} for m in capture.messages[:MAX_SAFETY_RECORDS]]
     latency = {k: v["median"] for k, v in log.stage_latency_ms().items()}
     return TrialResult(
         task=spec.task,
@@ -111,18 +187,33 @@ def _run_trial(args: tuple[int, int]) -> TrialResult:
         latency_ms=latency,
         safety_events=dict(Counter(str(e["kind"]) for e in log.events)),
         steps=len(log),
+        safety_log=safety_log,
     )
 
 
 def run_trials(spec: EvalSpec, trials: int, seed: int, *, workers: int = 2) -> list[TrialResult]:
     """Run ``trials`` episodes (seeds ``seed`` … ``seed + trials − 1``), in ``workers`` processes."""
+    from tqdm.auto import tqdm
+
+    if trials < 1:
+        from fp2.config import ConfigError
+
+        raise ConfigError(f"--trials: expected >= 1, got {trials}")
     jobs = [(i, seed + i) for i in range(trials)]
-    if workers <= 1 or trials == 1:
-        _init_worker(spec)
-        return [_run_trial(j) for j in jobs]
-    ctx = mp.get_context("spawn")  # fork after torch/MuJoCo init is unsafe
-    with ctx.Pool(min(workers, trials), initializer=_init_worker, initargs=(spec,)) as pool:
-        return sorted(pool.map(_run_trial, jobs), key=lambda r: r.trial)
+    results: list[TrialResult] = []
+    with tqdm(total=trials, desc=f"eval {spec.task} {spec.method}", unit="trial", dynamic_ncols=True) as bar:
+        if workers <= 1 or trials == 1:
+            _init_worker(spec)
+            for job in jobs:
+                results.append(_run_trial(job))
+                bar.update(1)
+        else:
+            ctx = mp.get_context("spawn")  # fork after torch/MuJoCo init is unsafe
+            with ctx.Pool(min(workers, trials), initializer=_init_worker, initargs=(spec,)) as pool:
+                for result in pool.imap_unordered(_run_trial, jobs):
+                    results.append(result)
+                    bar.update(1)
+    return sorted(results, key=lambda r: r.trial)
 
 
 def demo_forces_of(run: str | os.PathLike[str], task: str) -> list[np.ndarray]:
@@ -143,8 +234,9 @@ def evaluate(
     from fp2.evaluation.report import write_metrics, write_summary
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    check_run(spec)
     results = run_trials(spec, trials, seed, workers=workers)
+    out.mkdir(parents=True, exist_ok=True)  # only now: a failed run leaves no empty --out
     demos = demo_forces_of(spec.run, spec.task)
     summary = summarize(results, demos)
     name = results[0].method

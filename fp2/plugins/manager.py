@@ -132,8 +132,21 @@ class FP2PluginManager:
                         spec, _plugin, self._distribution.get(_plugin, "?")
                     )
 
-                impl.function(register=register)
+                self._call(impl, hook_name, register=register)
         return registry
+
+    def _call(self, impl: Any, hook_name: str, **kwargs: Any) -> None:
+        """Call one plugin's hook; an exception it raises is reported with the plugin and distribution."""
+        try:
+            impl.function(**kwargs)
+        except PluginError:
+            raise
+        except Exception as e:
+            plugin = impl.plugin_name
+            raise PluginError(
+                f"plugin {plugin!r} (distribution {self._distribution.get(plugin, '?')}) failed in "
+                f"{hook_name}: {type(e).__name__}: {e}"
+            ) from e
 
     def registry(self) -> dict[str, dict[str, Registered]]:
         if self._registry is None:
@@ -164,7 +177,8 @@ class FP2PluginManager:
         return self.get("robot", name).spec  # type: ignore[return-value]
 
     def add_commands(self, app: Any) -> None:
-        self.pm.hook.fp2_register_commands(app=app)
+        for impl in self.pm.hook.fp2_register_commands.get_hookimpls():
+            self._call(impl, "fp2_register_commands", app=app)
 
 
 @lru_cache(maxsize=1)

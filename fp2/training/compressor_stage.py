@@ -29,10 +29,11 @@ from fp2.compressor import (
     save_decoder,
 )
 from fp2.config import require_range
+from fp2.fingerprint import datasets_fingerprints
 from fp2.training.data import load_dataset, split_episodes
 from fp2.training.loop import TrainConfig, train
-from fp2.training.rfm_stages import adapted_backend_name, load_adapted_backend
-from fp2.training.token_cache import CachedTokens, TokenCache, build_token_cache
+from fp2.training.rfm_stages import adapted_backend_name, adapted_fingerprint, load_adapted_backend
+from fp2.training.token_cache import INDEX_FILE, CachedTokens, TokenCache, build_token_cache
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,13 @@ def _evaluate(model: _Reconstructor, data: CachedTokens, cos_weight: float) -> d
     return {k: v / max(n, 1) for k, v in totals.items()}
 
 
+def _cached_sources(cache_dir: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads((cache_dir / INDEX_FILE).read_text()).get("sources")
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
 def train_compressor_stage(
     adapted: str | os.PathLike[str],
     datasets: Sequence[str | os.PathLike[str]],
@@ -91,9 +99,14 @@ def train_compressor_stage(
     out = Path(out)
     backend = load_adapted_backend(adapted)
     cache_dir = out / "token_cache"
-    if not (cache_dir / "index.json").is_file():
+    sources = {
+        "adapted": adapted_fingerprint(adapted),
+        "datasets": datasets_fingerprints(datasets),
+        "stride": config.rfm_stride,
+    }
+    if _cached_sources(cache_dir) != sources:  # missing, or built from other inputs: (re)build
         loaded = [load_dataset(r, backend.camera_names) for r in datasets]
-        build_token_cache(backend, loaded, cache_dir, stride=config.rfm_stride)
+        build_token_cache(backend, loaded, cache_dir, stride=config.rfm_stride, sources=sources)
         del loaded
     cache = TokenCache(cache_dir)
     s, d = cache.tokens_shape
@@ -134,9 +147,11 @@ def train_compressor_stage(
         out_dir=out,
         description="stage 2: compressor",
         show_progress=show_progress,
+        resume_key={"stage": "compressor", **sources},
     )
     trained = _evaluate(model, held, config.cos_weight)
-    save_compressor(out / "compressor", model.compressor, meta={"backend": adapted_backend_name(adapted)})
+    meta = {"backend": adapted_backend_name(adapted), "adapted_fingerprint": sources["adapted"]}
+    save_compressor(out / "compressor", model.compressor, meta=meta)
     if save_decoder_too:
         save_decoder(out / "decoder", model.decoder)
     report = {
@@ -151,6 +166,7 @@ def train_compressor_stage(
         "held_out_trained": trained,
         "final_train_loss": result.final_loss,
         "steps": result.steps,
+        "sources": sources,
     }
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     from fp2.training.loop import clear_resume

@@ -21,8 +21,9 @@ import numpy as np
 import torch
 
 from fp2.compressor import load_compressor
-from fp2.config import require_range
-from fp2.datasets import require_wrench
+from fp2.config import ConfigError, require_range
+from fp2.datasets import DatasetError, require_wrench
+from fp2.fingerprint import datasets_fingerprints, tree_fingerprint
 from fp2.force_policy import (
     ForcePolicy,
     ForcePolicyInputs,
@@ -32,6 +33,7 @@ from fp2.force_policy import (
     make_force_policy_config,
     save_force_policy,
 )
+from fp2.force_policy.config import FORCE_POLICY_VARIANTS
 from fp2.training.data import LoadedDataset, load_dataset, split_episodes
 from fp2.training.loop import TrainConfig, clear_resume, train
 from fp2.training.token_cache import TokenCache
@@ -49,6 +51,11 @@ class ForcePolicyStageConfig:
 
     def __post_init__(self) -> None:
         require_range(self, held_out_fraction=(0.0, 1.0), history_steps=(1, None), latency_frames=(0, None))
+        if self.variant not in FORCE_POLICY_VARIANTS:
+            raise ConfigError(
+                f"--variant {self.variant}: unknown force-policy variant; "
+                f"valid: {sorted(FORCE_POLICY_VARIANTS)}"
+            )
 
 
 @dataclass(frozen=True)
@@ -185,10 +192,19 @@ def train_force_policy_stage(
     cached = [Path(p) for p in cache.index["datasets"]]
     given = [Path(p).resolve() for p in datasets]
     if given != cached:
-        raise ValueError(
+        raise DatasetError(
             f"--dataset {[str(p) for p in given]} differs from the datasets stage 2 cached "
-            f"{[str(p) for p in cached]}"
+            f"{[str(p) for p in cached]} in {cache.root}"
         )
+    fingerprints = datasets_fingerprints(given)
+    then = cache.index.get("sources", {}).get("datasets")
+    for root, now_fp, then_fp in zip(given, fingerprints, then or [None] * len(given), strict=True):
+        if now_fp != then_fp:
+            raise DatasetError(
+                f"--dataset {root}: its content (fingerprint {now_fp}) is not what stage 2 cached from "
+                f"this path (fingerprint {then_fp}, {cache.root}); re-run `fp2 train compressor` on it"
+            )
+    compressor_fp = tree_fingerprint(stage2 / "compressor")
     compressor = load_compressor(stage2 / "compressor").eval()
     with torch.no_grad():
         z = torch.cat(
@@ -281,6 +297,14 @@ def train_force_policy_stage(
         out_dir=out,
         description=f"stage 3: π_F ({config.variant})",
         show_progress=show_progress,
+        resume_key={
+            "stage": "force_policy",
+            "variant": config.variant,
+            "history_steps": config.history_steps,
+            "latency_frames": config.latency_frames,
+            "compressor": compressor_fp,
+            "datasets": fingerprints,
+        },
     )
     held = evaluate_force_policy(policy, held_set, policy_config)
     report = {
@@ -297,6 +321,8 @@ def train_force_policy_stage(
     meta = {
         "variant": config.variant,
         "compressor": str((stage2 / "compressor").resolve()),
+        "compressor_fingerprint": compressor_fp,
+        "dataset_fingerprints": fingerprints,
         "history_steps": config.history_steps,
         "latency_frames": config.latency_frames,
         "rfm_stride": int(cache.index["stride"]),

@@ -19,7 +19,7 @@ import json
 import math
 import os
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,10 +27,17 @@ from typing import Any
 import torch
 from safetensors.torch import load_file, save_file
 
-from fp2.config import require_range
+from fp2.config import config_to_dict, require_range
+from fp2.errors import FP2Error
 from fp2.training.data import collate
 
 RESUME_DIR = ".resume"
+# TrainConfig fields that may change between an interrupted run and its resumption.
+_RESUME_FREE = ("checkpoint_every", "log_every")
+
+
+class ResumeError(FP2Error):
+    """Resume state left by an interrupted run does not match the run asked for now."""
 
 
 @dataclass(frozen=True)
@@ -87,7 +94,7 @@ def _trainable(module: torch.nn.Module) -> dict[str, torch.nn.Parameter]:
 
 
 def _save_resume(
-    directory: Path, module: torch.nn.Module, optimizer: torch.optim.Optimizer, step: int
+    directory: Path, module: torch.nn.Module, optimizer: torch.optim.Optimizer, step: int, run: dict[str, Any]
 ) -> None:
     tmp = directory.with_name(directory.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
@@ -107,21 +114,69 @@ def _save_resume(
                 scalars.setdefault(str(idx), {})[key] = value
     if tensors:
         save_file(tensors, str(tmp / "optimizer.safetensors"))
-    meta = {"step": step, "param_groups": state["param_groups"], "scalars": scalars}
+    meta = {"step": step, "param_groups": state["param_groups"], "scalars": scalars, "run": run}
     (tmp / "state.json").write_text(json.dumps(meta))
     shutil.rmtree(directory, ignore_errors=True)
     os.replace(tmp, directory)
+
+
+def run_identity(
+    module: torch.nn.Module, config: TrainConfig, num_examples: int, key: Mapping[str, Any] | None
+) -> dict[str, Any]:
+    """What a resumed run must share with the interrupted one: the training config (steps, batch size,
+    schedule, seed), the optimiser, the trainable parameters' names and shapes, the number of examples,
+    and the stage's own ``key`` (variant, input fingerprints). JSON-normalised, so it compares to disk."""
+    train = {k: v for k, v in config_to_dict(config).items() if k not in _RESUME_FREE}
+    shapes = {n: list(p.shape) for n, p in _trainable(module).items()}
+    run = {
+        "train": train,
+        "optimizer": "AdamW",
+        "examples": num_examples,
+        "parameters": shapes,
+        **(key or {}),
+    }
+    return json.loads(json.dumps(run))
+
+
+def _describe_mismatch(saved: dict[str, Any], now: dict[str, Any]) -> str:
+    diffs = []
+    # The stage's own keys (variant, inputs) first: they say most about what changed.
+    for group in sorted(set(saved) | set(now), key=lambda g: (g in ("train", "parameters"), g)):
+        a, b = saved.get(group), now.get(group)
+        if a == b:
+            continue
+        if group == "parameters":
+            diffs.append("trainable parameter shapes")
+        elif isinstance(a, dict) and isinstance(b, dict):
+            diffs += [
+                f"{k} {a.get(k)!r} → {b.get(k)!r}" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)
+            ]
+        else:
+            diffs.append(f"{group} {a!r} → {b!r}")
+    return ", ".join(diffs[:4]) + (", …" if len(diffs) > 4 else "")
+
+
+def check_resume(directory: Path, run: dict[str, Any]) -> None:
+    """Refuse resume state written by a run with another configuration, naming what differs."""
+    try:
+        meta = json.loads((directory / "state.json").read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise ResumeError(
+            f"resume state {directory}: unreadable ({e}); pass --overwrite to start over"
+        ) from e
+    saved = meta.get("run")
+    if saved != run:
+        what = "it predates run checks" if saved is None else _describe_mismatch(saved, run)
+        raise ResumeError(
+            f"--out {directory.parent}: holds an interrupted run with another configuration ({what}); "
+            "rerun with its settings to resume, or pass --overwrite to start over"
+        )
 
 
 def _load_resume(directory: Path, module: torch.nn.Module, optimizer: torch.optim.Optimizer) -> int:
     meta = json.loads((directory / "state.json").read_text())
     saved = load_file(str(directory / "trainable.safetensors"))
     params = _trainable(module)
-    if set(saved) != set(params):
-        raise RuntimeError(
-            f"resume state {directory} does not match this model's trainable parameters; "
-            "delete it to start over"
-        )
     with torch.no_grad():
         for name, value in saved.items():
             params[name].copy_(value)
@@ -147,8 +202,13 @@ def train(
     description: str = "train",
     show_progress: bool = True,
     collate_fn: Callable[[list[Any]], Any] = collate,
+    resume_key: Mapping[str, Any] | None = None,
 ) -> TrainResult:
-    """Optimise the trainable parameters of ``module`` on ``loss_fn(module, batch)`` for ``config.steps``."""
+    """Optimise the trainable parameters of ``module`` on ``loss_fn(module, batch)`` for ``config.steps``.
+
+    With ``out_dir``, resume state is saved every ``config.checkpoint_every`` steps and an interrupted run
+    continues from it, after :func:`check_resume` confirmed it is the same run (``resume_key``: the stage's
+    variant and input fingerprints)."""
     from tqdm.auto import tqdm
 
     params = [p for p in module.parameters() if p.requires_grad]
@@ -157,7 +217,9 @@ def train(
     optimizer = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
     resume_dir = Path(out_dir) / RESUME_DIR if out_dir is not None else None
     start = 0
+    run = run_identity(module, config, len(dataset), resume_key)
     if resume_dir is not None and (resume_dir / "state.json").is_file():
+        check_resume(resume_dir, run)
         start = _load_resume(resume_dir, module, optimizer)
     accelerator = _accelerator()
     device = accelerator.device
@@ -208,7 +270,7 @@ def train(
             and done < config.steps
             and accelerator.is_main_process
         ):
-            _save_resume(resume_dir, module, optimizer, done)
+            _save_resume(resume_dir, module, optimizer, done, run)
     bar.close()
     module.eval()
     accelerator.wait_for_everyone()

@@ -18,7 +18,8 @@ import torch
 
 from fp2 import __version__, lora
 from fp2.backend import RFMBackend
-from fp2.checkpoint import CheckpointError, atomic_directory
+from fp2.checkpoint import CheckpointError, atomic_directory, read_json_object
+from fp2.fingerprint import datasets_fingerprints, tree_fingerprint
 from fp2.plugins import get_plugin_manager
 from fp2.training.data import ChunkDataset, collate, load_dataset
 from fp2.training.loop import TrainConfig, TrainResult, train
@@ -83,8 +84,16 @@ def pretrain_toy(
     backend = ToyBackend.create(seed=config.seed, **(toy_overrides or {}))
     data = _chunk_dataset(backend, datasets)
     _fit_normalization(backend, data, seed=config.seed)
+    key = {"stage": "pretrain", "toy": toy_overrides or {}, "datasets": datasets_fingerprints(datasets)}
     result = train(
-        backend.module, _loss(backend), data, config, out_dir=out, description="stage 0: pretrain toy"
+        backend.module,
+        _loss(backend),
+        data,
+        config,
+        out_dir=out,
+        description="stage 0: pretrain toy",
+        show_progress=show_progress,
+        resume_key=key,
     )
     backend.save(out)  # replaces the directory (and its resume state) atomically
     _write_summary(
@@ -117,6 +126,13 @@ def adapt_backend(
     else:
         lora.apply_lora(backend, rank=config.lora_rank, alpha=config.lora_alpha, dropout=config.lora_dropout)
     mode_text = "full" if config.full else f"LoRA r={config.lora_rank}"
+    key = {
+        "stage": "adapt",
+        "backend": backend_name,
+        "base": None if base is None else tree_fingerprint(base),
+        "mode": mode_text,
+        "datasets": datasets_fingerprints(datasets),
+    }
     result = train(
         backend.module,
         _loss(backend),
@@ -125,6 +141,7 @@ def adapt_backend(
         out_dir=out,
         description=f"stage 1: adapt {backend_name} ({mode_text})",
         show_progress=show_progress,
+        resume_key=key,
     )
     target = Path(out)
     with atomic_directory(target) as tmp:
@@ -152,17 +169,10 @@ def adapt_backend(
 def read_adapted_header(directory: str | os.PathLike[str]) -> dict[str, Any]:
     """``fp2_adapted.json`` of a stage-1 output, checked (a clear error for a missing or foreign one)."""
     d = Path(directory)
-    path = d / ADAPTED_FILE
-    if not path.is_file():
-        raise CheckpointError(f"adapted backend {d}: missing {ADAPTED_FILE} (run `fp2 adapt` first)")
-    try:
-        header = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise CheckpointError(f"adapted backend {d}: {ADAPTED_FILE} is not valid JSON ({e})") from e
-    if not isinstance(header, dict) or header.get("type") != ADAPTED_TYPE:
-        kind = header.get("type") if isinstance(header, dict) else None
+    header = read_json_object(d / ADAPTED_FILE, where=f"adapted backend {d}", hint=" (run `fp2 adapt` first)")
+    if header.get("type") != ADAPTED_TYPE:
         raise CheckpointError(
-            f"adapted backend {d}: {ADAPTED_FILE} has type {kind!r}, expected {ADAPTED_TYPE!r}"
+            f"adapted backend {d}: {ADAPTED_FILE} has type {header.get('type')!r}, expected {ADAPTED_TYPE!r}"
         )
     return header
 
@@ -184,6 +194,15 @@ def load_adapted_backend(directory: str | os.PathLike[str]) -> RFMBackend:
 
 def adapted_backend_name(directory: str | os.PathLike[str]) -> str:
     return str(read_adapted_header(directory)["backend"])
+
+
+def adapted_fingerprint(directory: str | os.PathLike[str]) -> str:
+    """Fingerprint of a stage-1 output, including the base checkpoint a LoRA adapter sits on."""
+    header = read_adapted_header(directory)
+    own = tree_fingerprint(directory)
+    if header.get("mode") == "lora" and header.get("base"):
+        return tree_fingerprint(header["base"])[:8] + own[:8]
+    return own
 
 
 def _paths(datasets: Sequence[str | os.PathLike[str]]) -> list[str]:

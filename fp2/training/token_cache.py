@@ -40,8 +40,12 @@ def build_token_cache(
     batch_size: int = 16,
     shard_size: int = 512,
     progress: Callable[[int, int], None] | None = None,
+    sources: dict[str, Any] | None = None,
 ) -> Path:
-    """Run ``backend.infer`` on every ``stride``-th frame (25 = 2 Hz at 50 fps) and cache its outputs."""
+    """Run ``backend.infer`` on every ``stride``-th frame (25 = 2 Hz at 50 fps) and cache its outputs.
+
+    ``sources`` (fingerprints of the adapted backend and datasets) is recorded in the index, so a later
+    run can tell whether the cache was built from the same inputs."""
     from fp2.training.data import ChunkDataset
 
     frames = ChunkDataset(
@@ -104,6 +108,7 @@ def build_token_cache(
             "backend": backend.name,
             "datasets": [str(d.root.resolve()) for d in datasets],
             "shards": shards,
+            "sources": sources or {},
         }
         (tmp / INDEX_FILE).write_text(json.dumps(index, indent=2) + "\n")
     return target
