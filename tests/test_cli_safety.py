@@ -461,18 +461,41 @@ def test_checkpoint_header_problems_are_named(work: Path, tmp_path: Path, edit: 
     assert snapshot(tmp_path) == before
 
 
-def test_a_raising_plugin_hook_is_named_with_its_distribution(tmp_path: Path) -> None:
-    (tmp_path / "broken_fp2_plugin.py").write_text(
-        "import fp2.plugins\n\n@fp2.plugins.hookimpl\ndef fp2_register_tasks(register):\n"
-        "    raise RuntimeError('boom')\n"
-    )
-    info = tmp_path / "broken_dist-0.1.dist-info"
+def _fake_plugin(root: Path, source: str) -> dict[str, str]:
+    """An installed-looking distribution ``broken-dist`` with entry point ``broken``; the env to see it."""
+    (root / "broken_fp2_plugin.py").write_text("import fp2.plugins\n\n" + source)
+    info = root / "broken_dist-0.1.dist-info"
     info.mkdir()
     (info / "METADATA").write_text("Metadata-Version: 2.1\nName: broken-dist\nVersion: 0.1\n")
     (info / "entry_points.txt").write_text("[fp2]\nbroken = broken_fp2_plugin\n")
-    env = {**ENV, "PYTHONPATH": str(tmp_path)}
-    line = refused(fp2("plugins", env=env), "'broken'", "broken-dist", "fp2_register_tasks", "boom")
-    assert line.startswith("fp2 plugins: error:")
+    return {**ENV, "PYTHONPATH": str(root)}
+
+
+def test_a_raising_plugin_hook_is_named_with_its_distribution(tmp_path: Path) -> None:
+    hook = "@fp2.plugins.hookimpl\ndef fp2_register_tasks(register):\n    raise RuntimeError('boom')\n"
+    line = refused(fp2("plugins", env=_fake_plugin(tmp_path, hook)), "'broken'", "broken-dist", "boom")
+    assert line.startswith("fp2 plugins: error:") and "fp2_register_tasks" in line
+
+
+def test_an_unexpected_exception_keeps_its_traceback_and_is_called_a_bug(tmp_path: Path) -> None:
+    hook = (
+        "@fp2.plugins.hookimpl\ndef fp2_register_commands(app):\n"
+        "    @app.command()\n    def crash():\n        return 1 / 0\n"
+    )
+    env = _fake_plugin(tmp_path, hook)
+    env.pop("FP2_NO_PLUGIN_COMMANDS")
+    res = fp2("crash", env=env)
+    assert res.returncode == 1 and "Traceback" in res.stderr and "ZeroDivisionError" in res.stderr
+    assert "fp2 crash: internal error" in res.stderr and "bug" in res.stderr.splitlines()[-1]
+
+
+def test_temporaries_of_live_processes_stay(tmp_path: Path) -> None:
+    from fp2.atomic_io import remove_stale_temporaries
+
+    live = tmp_path / f".x.tmp-{os.getppid()}"
+    live.mkdir()
+    remove_stale_temporaries(tmp_path, "x")
+    assert live.is_dir()
 
 
 def test_help_examples_name_real_task_keys() -> None:

@@ -32,6 +32,21 @@ def _trial(i: int, success: bool, force: float, failure: str | None = None) -> T
 DEMOS = [np.tile([0.0, 0.0, 9.0], (30, 1)), np.tile([0.0, 0.0, 11.0], (25, 1))]
 
 
+def test_safety_events_reach_the_trial_records_and_the_summary(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    event = {"trial": 1, "step": 40, "time_s": 0.8, "kind": "force_limit", "detail": "|F| 16 N > 15 N"}
+    trials = [
+        _trial(0, True, 10.0),
+        replace(_trial(1, False, 20.0), safety_events={"force_limit": 2}, safety_log=[event, event]),
+    ]
+    s = summarize(trials, DEMOS)
+    assert s.safety_events == {"force_limit": 2} and s.trials_with_safety_events == 1
+    save_trials(tmp_path / "t", trials)
+    assert load_trials(tmp_path / "t")[1].safety_log == [event, event]
+    assert "force_limit × 2 (1 of 2 trials)" in summary_markdown({"fp2": s}, title="t")
+
+
 def test_summary_counts_successes_failures_and_nfe_over_successes_only() -> None:
     trials = [_trial(0, True, 10.0), _trial(1, True, 15.0), _trial(2, False, 50.0, "excess_force_jam"),
               _trial(3, False, 0.0, None)]  # fmt: skip
@@ -117,5 +132,6 @@ def test_two_trial_eval_run_end_to_end(tmp_path: Path) -> None:
         trials = load_trials(next((tmp_path / method).glob("trials_*.json")))
         assert [t.seed for t in trials] == [100_000, 100_001]
         assert all(t.steps > 0 and t.forces_tcp.shape == (t.steps, 3) for t in trials)
+        assert all(e["trial"] == t.trial for t in trials for e in t.safety_log)
         if method == "fp2":
             assert "pi" in trials[0].latency_ms
