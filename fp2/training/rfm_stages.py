@@ -166,17 +166,6 @@ def adapt_backend(
     return result
 
 
-def read_adapted_header(directory: str | os.PathLike[str]) -> dict[str, Any]:
-    """``fp2_adapted.json`` of a stage-1 output, checked (a clear error for a missing or foreign one)."""
-    d = Path(directory)
-    header = read_json_object(d / ADAPTED_FILE, where=f"adapted backend {d}", hint=" (run `fp2 adapt` first)")
-    if header.get("type") != ADAPTED_TYPE:
-        raise CheckpointError(
-            f"adapted backend {d}: {ADAPTED_FILE} has type {header.get('type')!r}, expected {ADAPTED_TYPE!r}"
-        )
-    return header
-
-
 def load_adapted_backend(directory: str | os.PathLike[str]) -> RFMBackend:
     """The frozen stage-1 backend from ``directory`` (base + adapter, or full weights)."""
     d = Path(directory)
@@ -194,6 +183,17 @@ def load_adapted_backend(directory: str | os.PathLike[str]) -> RFMBackend:
 
 def adapted_backend_name(directory: str | os.PathLike[str]) -> str:
     return str(read_adapted_header(directory)["backend"])
+
+
+def read_adapted_header(directory: str | os.PathLike[str]) -> dict[str, Any]:
+    """``fp2_adapted.json`` of a stage-1 output, checked (a clear error for a missing or foreign one)."""
+    d = Path(directory)
+    header = read_json_object(d / ADAPTED_FILE, where=f"adapted backend {d}", hint=" (run `fp2 adapt` first)")
+    if header.get("type") != ADAPTED_TYPE:
+        raise CheckpointError(
+            f"adapted backend {d}: {ADAPTED_FILE} has type {header.get('type')!r}, expected {ADAPTED_TYPE!r}"
+        )
+    return header
 
 
 def adapted_fingerprint(directory: str | os.PathLike[str]) -> str:
