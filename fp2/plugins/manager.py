@@ -12,6 +12,7 @@ from typing import Any
 
 import pluggy
 
+from fp2.errors import FP2Error
 from fp2.plugins import hookspecs
 from fp2.plugins.specs import BackendSpec, RobotSpec, TaskSpec, _Spec
 
@@ -28,11 +29,11 @@ _HOOK_FOR_KIND = {
 }
 
 
-class PluginError(RuntimeError):
+class PluginError(FP2Error, RuntimeError):
     """A plugin failed to load, registered a bad spec, or clashes with another plugin."""
 
 
-class UnknownNameError(KeyError):
+class UnknownNameError(FP2Error, KeyError):
     """No plugin registered the requested backend/task/robot name."""
 
     def __str__(self) -> str:  # KeyError quotes its message otherwise
@@ -131,8 +132,21 @@ class FP2PluginManager:
                         spec, _plugin, self._distribution.get(_plugin, "?")
                     )
 
-                impl.function(register=register)
+                self._call(impl, hook_name, register=register)
         return registry
+
+    def _call(self, impl: Any, hook_name: str, **kwargs: Any) -> None:
+        """Call one plugin's hook; an exception it raises is reported with the plugin and distribution."""
+        try:
+            impl.function(**kwargs)
+        except PluginError:
+            raise
+        except Exception as e:
+            plugin = impl.plugin_name
+            raise PluginError(
+                f"plugin {plugin!r} (distribution {self._distribution.get(plugin, '?')}) failed in "
+                f"{hook_name}: {type(e).__name__}: {e}"
+            ) from e
 
     def registry(self) -> dict[str, dict[str, Registered]]:
         if self._registry is None:
@@ -163,7 +177,8 @@ class FP2PluginManager:
         return self.get("robot", name).spec  # type: ignore[return-value]
 
     def add_commands(self, app: Any) -> None:
-        self.pm.hook.fp2_register_commands(app=app)
+        for impl in self.pm.hook.fp2_register_commands.get_hookimpls():
+            self._call(impl, "fp2_register_commands", app=app)
 
 
 @lru_cache(maxsize=1)

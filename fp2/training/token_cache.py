@@ -25,7 +25,7 @@ from safetensors import safe_open
 from safetensors.torch import save_file
 
 from fp2.backend import RFMBackend
-from fp2.checkpoint import atomic_directory
+from fp2.checkpoint import CheckpointError, atomic_directory
 from fp2.training.data import LoadedDataset, collate
 
 INDEX_FILE = "index.json"
@@ -40,8 +40,12 @@ def build_token_cache(
     batch_size: int = 16,
     shard_size: int = 512,
     progress: Callable[[int, int], None] | None = None,
+    sources: dict[str, Any] | None = None,
 ) -> Path:
-    """Run ``backend.infer`` on every ``stride``-th frame (25 = 2 Hz at 50 fps) and cache its outputs."""
+    """Run ``backend.infer`` on every ``stride``-th frame (25 = 2 Hz at 50 fps) and cache its outputs.
+
+    ``sources`` (fingerprints of the adapted backend and datasets) is recorded in the index, so a later
+    run can tell whether the cache was built from the same inputs."""
     from fp2.training.data import ChunkDataset
 
     frames = ChunkDataset(  # the backend's own chunk rides along (the privileged oracle reads it)
@@ -108,6 +112,7 @@ def build_token_cache(
             "backend": backend.name,
             "datasets": [str(d.root.resolve()) for d in datasets],
             "shards": shards,
+            "sources": sources or {},
         }
         (tmp / INDEX_FILE).write_text(json.dumps(index, indent=2) + "\n")
     return target
@@ -120,7 +125,7 @@ class TokenCache:
         self.root = Path(directory)
         path = self.root / INDEX_FILE
         if not path.is_file():
-            raise FileNotFoundError(f"token cache {self.root}: missing {INDEX_FILE} (run stage 2 first)")
+            raise CheckpointError(f"token cache {self.root}: missing {INDEX_FILE} (run stage 2 first)")
         self.index = json.loads(path.read_text())
         self._handles = [safe_open(str(self.root / s["file"]), framework="pt") for s in self.index["shards"]]
         counts = [s["count"] for s in self.index["shards"]]
