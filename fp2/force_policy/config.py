@@ -52,7 +52,7 @@ class ForcePolicyLossWeights:
     mask: float = 1.0
     wrench: float = 1.0
     wrench_position_axes: float = 0.1
-    wrench_tcp: float = 1.0
+    wrench_tcp: float = 0.5
     regen: float = 1.0
 
 
