@@ -86,6 +86,45 @@ def test_folded_gradients_match_naive() -> None:
         torch.testing.assert_close(grads[0][name], grads[1][name], atol=1e-5, rtol=1e-4, msg=name)
 
 
+def test_inference_folds_follow_parameter_changes() -> None:
+    """Inference caches ψ's parameter-only products; every way of changing a parameter must refresh them."""
+    torch.manual_seed(0)
+    cfg = CompressorConfig(token_dim=24, latent_dim=16, num_heads=4)
+    psi = _perturbed(ContextCompressor(cfg), seed=12)
+    tokens, mask = _padded_batch(2, 9, 24, seed=13)
+
+    def check(model: ContextCompressor) -> None:
+        with torch.no_grad():
+            torch.testing.assert_close(
+                model(tokens, mask), model.naive_forward(tokens, mask), atol=1e-5, rtol=0
+            )
+
+    check(psi)
+    with torch.no_grad():
+        psi.blocks[1].v.weight.mul_(2.0)  # in place, like an optimiser step
+    check(psi)
+    other = _perturbed(ContextCompressor(cfg), seed=14)
+    psi.load_state_dict(other.state_dict())  # copied in place
+    check(psi)
+    psi.load_state_dict(_perturbed(ContextCompressor(cfg), seed=15).state_dict(), assign=True)  # new objects
+    check(psi)
+    double = copy.deepcopy(psi).double()
+    with torch.no_grad():
+        torch.testing.assert_close(
+            double(tokens.double(), mask).float(), psi(tokens, mask), atol=1e-5, rtol=0
+        )
+    with torch.inference_mode():  # parameters made here keep no version counter: no cache, same z
+        fresh = ContextCompressor(cfg)
+        torch.testing.assert_close(fresh(tokens, mask), fresh.naive_forward(tokens, mask), atol=1e-5, rtol=0)
+
+
+def test_bench_floor_times_the_token_products() -> None:
+    from fp2.bench.compressor import TOY_SHAPE, time_floor_at
+
+    res = time_floor_at(TOY_SHAPE, iters=3, warmup=1)
+    assert 0.0 < res["median"] <= res["p99"]
+
+
 def test_large_token_offset_falls_back_to_exact_path() -> None:
     """μ² ≫ σ² would cancel in the folded float32 sums; ψ then computes the naive path itself."""
     torch.manual_seed(0)

@@ -2,6 +2,9 @@
 
 The main shape is π0.5-sized (S=968 tokens of D=2048, d=256); the toy shape is what tests and the quick
 start use. Both paths are timed in the same run, and their outputs are compared on padded input.
+``compressor_floor_ms`` times, in the same run, only the products over the tokens that ψ cannot avoid:
+per block one score product ``(H, D) @ Cᵀ`` and one value product ``(H, S) @ C``, plus one statistics
+pass (``Σ c`` and ``Σ c²`` per token) — torch's own kernels, so ψ's distance to it is its overhead.
 """
 
 from __future__ import annotations
@@ -38,6 +41,26 @@ def time_compressor_at(
         return bench_ms(lambda: fn(tokens, mask), iters=iters, warmup=warmup)
 
 
+def time_floor_at(
+    shape: tuple[int, int, int], *, iters: int = 100, warmup: int = 10, seed: int = 0
+) -> dict[str, float]:
+    """``{"median", "p99"}`` ms of the token products ψ cannot avoid at ``shape`` (see module docstring)."""
+    model, tokens, _ = _setup(shape, seed)
+    s, dim, _ = shape
+    cfg = model.cfg
+    keys = torch.randn(1, cfg.num_heads, dim)  # (B, H, D)
+    weights = torch.randn(1, cfg.num_heads, s).softmax(-1)  # (B, H, S)
+    cols = tokens.transpose(1, 2)
+
+    def products() -> None:
+        tokens.sum(-1), torch.linalg.vector_norm(tokens, dim=-1)
+        for _ in range(cfg.num_blocks):
+            torch.matmul(keys, cols), torch.bmm(weights, tokens)
+
+    with single_thread(), torch.inference_mode():
+        return bench_ms(products, iters=iters, warmup=warmup)
+
+
 def fast_vs_naive_max_abs_diff(shape: tuple[int, int, int], *, seed: int = 0) -> float:
     """Largest ``|z_folded − z_naive|`` on padded input at ``shape``."""
     model, tokens, mask = _setup(shape, seed)
@@ -51,6 +74,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         return {
             "compressor_ms": time_compressor_at(PI05_SHAPE, iters=iters, warmup=warmup),
             "compressor_naive_ms": time_compressor_at(PI05_SHAPE, naive=True, iters=naive_it, warmup=warmup),
+            "compressor_floor_ms": time_floor_at(PI05_SHAPE, iters=iters, warmup=warmup),
             "compressor_shape": list(PI05_SHAPE),
             "compressor_toy_ms": time_compressor_at(TOY_SHAPE, iters=iters, warmup=warmup),
             "compressor_toy_naive_ms": time_compressor_at(TOY_SHAPE, naive=True, iters=iters, warmup=warmup),

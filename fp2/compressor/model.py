@@ -14,8 +14,12 @@ every linear map on the token side can be moved onto the query side:
 * values: ``Σ_s a_s (W_v,h (W_p x_s + b_p) + b_v,h) = W_v,h (W_p (Σ_s a_s x_s) + b_p) + b_v,h`` since
   ``Σ_s a_s = 1``, and ``Σ_s a_s x_s = γ ⊙ (Σ_s (a_s/σ_s) c_s − Σ_s a_s μ_s/σ_s) + β``.
 
-Per block this reads the raw tokens twice (one ``(S, D)·(D, H)`` and one ``(H, S)·(S, D)`` product);
-the first block's product also yields the token sums, and one more pass gives ``Σ c²`` for the variance.
+Per block this reads the raw tokens twice, as ``(H, D) @ Cᵀ`` (scores) and ``(H, S) @ C`` (values) —
+the fast layouts of these products on CPU (``C @ U`` is ~3× slower); the first block's product also
+yields the token sums (a row of ones), and one more pass gives ``Σ c²`` for the variance. No normalised
+or centred copy of the tokens is ever made. Under ``torch.no_grad``/``inference_mode`` the
+parameter-only products (block 0's folded keys, each block's ``(H, e, D)`` key and value maps through
+``W_p``) are cached and rebuilt when a parameter changes; training multiplies right to left instead.
 The folded sums cancel in float32 when a token's mean dwarfs its spread (``μ² > 4σ²``, rare in hidden
 states, which are roughly zero-centred per token); such a batch is computed by the naive path instead.
 Both paths share the same parameters and agree to float rounding; tests pin that down.
@@ -24,9 +28,9 @@ Both paths share the same parameters and agree to float rounding; tests pin that
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
 
 from fp2.compressor.config import CompressorConfig
@@ -62,6 +66,46 @@ class CrossAttentionBlock(nn.Module):
         return q + self.mlp(self.mlp_norm(q))
 
 
+def _stamp(params: tuple[nn.Parameter, ...]) -> tuple[tuple[int, int], ...]:
+    """What changes when a parameter is written in place (version) or moved (data pointer)."""
+    return tuple((p.data_ptr(), p._version) for p in params)
+
+
+def _drop_folds(module: ContextCompressor, _incompatible_keys: object) -> None:
+    module._folds = None
+
+
+@dataclass(frozen=True)
+class _InferenceFolds:
+    """ψ's parameter-only products for inference: each block's weights folded onto the raw tokens.
+
+    Per block ``(H, e, D)`` key and value maps (``γ ⊙`` rows of ``W_k,h W_p`` and ``W_v,h W_p diag γ``) turn
+    the per-call folds into one small batched product each, instead of two through ``W_p``.
+    """
+
+    params: tuple[nn.Parameter, ...]  # the parameters they were built from
+    stamp: tuple[tuple[int, int], ...]  # (data_ptr, version) of each, at build time
+    first_rows: Tensor  # (H + 1, D): block 0's folded keys and a row of ones
+    keys: tuple[Tensor, ...]  # per block (H, e, D)
+    values: tuple[Tensor, ...]  # per block (H, e, D)
+    value_bias: tuple[Tensor, ...]  # per block (H, e): W_v,h (W_p β + b_p) + b_v,h
+
+    @staticmethod
+    def build(
+        psi: ContextCompressor, params: tuple[nn.Parameter, ...], stamp: tuple[tuple[int, int], ...]
+    ) -> _InferenceFolds:
+        w_p, norm = psi.proj.weight, psi.token_norm
+        w_scaled = w_p * norm.weight  # (d, D) = W_p diag γ
+        proj_beta = w_p @ norm.bias + psi.proj.bias  # (d,)
+        keys, values, biases = [], [], []
+        for blk in psi.blocks:
+            h, e = blk.num_heads, blk.head_dim
+            keys.append((blk.k.weight @ w_scaled).view(h, e, -1))
+            values.append((blk.v.weight @ w_scaled).view(h, e, -1))
+            biases.append((blk.v.weight @ proj_beta + blk.v.bias).view(h, e))
+        return _InferenceFolds(params, stamp, psi._first_rows(), tuple(keys), tuple(values), tuple(biases))
+
+
 class ContextCompressor(nn.Module):
     """ψ: ``tokens (B, S, D)`` float + ``mask (B, S)`` bool (True = valid) → ``z (B, d)``.
 
@@ -77,6 +121,8 @@ class ContextCompressor(nn.Module):
         self.query = nn.Parameter(torch.randn(1, cfg.latent_dim) * cfg.query_init_std)
         self.blocks = nn.ModuleList(CrossAttentionBlock(cfg) for _ in range(cfg.num_blocks))
         self.final_norm = nn.LayerNorm(cfg.latent_dim, eps=cfg.ln_eps) if cfg.final_norm else nn.Identity()
+        self._folds: _InferenceFolds | None = None
+        self.register_load_state_dict_post_hook(_drop_folds)
 
     def _check(self, tokens: Tensor, mask: Tensor) -> Tensor:
         if tokens.dim() != 3 or tokens.shape[-1] != self.cfg.token_dim:
@@ -118,56 +164,90 @@ class ContextCompressor(nn.Module):
     def forward(self, tokens: Tensor, mask: Tensor) -> Tensor:
         """Folded path (see module docstring): same ``z`` as :meth:`naive_forward` in ``O(S·D·H)``."""
         tokens = self._check(tokens, mask)
-        b, _, dim = tokens.shape
-        # The first block's query is the learned one, shared by the batch, so its fold is (1, H, D) and
-        # one pass over the tokens yields both its raw scores and the token sums (a row of ones).
-        first = self.blocks[0]
-        g = self._fold_keys(first, self.query)
-        raw_and_sum = F.linear(tokens, torch.cat([g[0], g.new_ones(1, dim)]))  # (B, S, H + 1)
-        raw = raw_and_sum[..., : first.num_heads]
-        mean, rstd, safe = self._token_stats(tokens, raw_and_sum[..., first.num_heads] / dim, mask)
-        if not safe:
+        folds = None if torch.is_grad_enabled() else self._inference_folds()
+        h = self.cfg.num_heads
+        # The first block's query is the learned one, shared by the batch, so its fold is (H, D); a row of
+        # ones beside it makes the same pass over the tokens yield the token sums.
+        first = folds.first_rows if folds is not None else self._first_rows()
+        cols = tokens.transpose(1, 2)  # (B, D, S): products as (H, D) @ Cᵀ, the fast layout
+        raw_and_sum = torch.matmul(first, cols)  # (B, H + 1, S): pass 1 over the tokens
+        stats = self._token_stats(tokens, raw_and_sum[:, h : h + 1], mask)
+        if stats is None:
             return self._naive(tokens, mask)
-        pad = ~mask.unsqueeze(-1)  # (B, S, 1)
-        q = self.query.expand(b, -1)
+        mean, rstd, pad = stats  # (B, 1, S) each
+        # Scores of the raw tokens, LayerNorm folded in: (g·c_s − μ_s Σg) / σ_s.
+        scores = (raw_and_sum[:, :h] - first[:h].sum(-1, keepdim=True) * mean) * rstd
+        q = self.query.expand(tokens.shape[0], -1)
         for i, blk in enumerate(self.blocks):
             if i > 0:
-                g = self._fold_keys(blk, q)
-                raw = torch.bmm(tokens, g.transpose(1, 2))  # (B, S, H): pass 1 over the tokens
-            scores = (raw - mean.unsqueeze(-1) * g.sum(-1).unsqueeze(1)) * rstd.unsqueeze(-1)
-            attn = scores.masked_fill(pad, float("-inf")).softmax(dim=1)  # (B, S, H), softmax over S
-            attn_r = attn * rstd.unsqueeze(-1)  # a_s / σ_s
-            pooled = torch.bmm(attn_r.transpose(1, 2), tokens)  # (B, H, D): pass 2 over the tokens
-            mean_term = (attn_r * mean.unsqueeze(-1)).sum(1)  # (B, H)
-            q = blk.finish(q, self._fold_values(blk, pooled - mean_term.unsqueeze(-1)))
+                g = self._fold_keys(i, q, folds)  # (B, H, D)
+                # pass 1 over the tokens, the mean term fused into the product: g·c_s − μ_s Σg
+                scores = torch.baddbmm(-g.sum(-1, keepdim=True) * mean, g, cols) * rstd
+            attn_r = scores.masked_fill(pad, float("-inf")).softmax(dim=-1) * rstd  # (B, H, S): a_s / σ_s
+            pooled = torch.baddbmm(-(attn_r * mean).sum(-1, keepdim=True), attn_r, tokens)  # pass 2
+            q = blk.finish(q, self._fold_values(i, pooled, folds))  # pooled = Σ_s (a_s/σ_s)(c_s − μ_s)
         return self.final_norm(q)
 
-    def _fold_keys(self, blk: CrossAttentionBlock, q: Tensor) -> Tensor:
-        """``g_h = γ ⊙ (W_pᵀ W_k,hᵀ q_h)`` for ``q (B, d)`` → ``(B, H, D)``, multiplied right to left."""
-        h, e = blk.num_heads, blk.head_dim
+    def _first_rows(self) -> Tensor:
+        """Block 0's folded keys ``(H, D)`` with a row of ones below: ``(H + 1, D)``."""
+        g = self._fold_keys(0, self.query, None)[0]
+        return torch.cat([g, g.new_ones(1, g.shape[-1])])
+
+    def _fold_keys(self, i: int, q: Tensor, folds: _InferenceFolds | None) -> Tensor:
+        """``g_h = γ ⊙ (W_pᵀ W_k,hᵀ q_h)`` for block ``i``'s query ``q (B, d)`` → ``(B, H, D)``."""
+        blk = self.blocks[i]
         qh = blk.head_queries(q)  # (B, H, e)
+        if folds is not None:
+            return torch.bmm(qh.transpose(0, 1), folds.keys[i]).transpose(0, 1)  # (H, B, e) @ (H, e, D)
+        # Training: multiply right to left, never forming the (d, D) product of the weights.
+        h, e = blk.num_heads, blk.head_dim
         r = (qh.unsqueeze(2) @ blk.k.weight.view(h, e, h * e)).squeeze(2)  # (B, H, d)
         return (r @ self.proj.weight) * self.token_norm.weight
 
-    def _fold_values(self, blk: CrossAttentionBlock, centred: Tensor) -> Tensor:
-        """Per-head attended values ``(B, H, e)`` from ``Σ_s (a_s/σ_s)(c_s − μ_s)`` ``(B, H, D)``."""
+    def _fold_values(self, i: int, centred: Tensor, folds: _InferenceFolds | None) -> Tensor:
+        """Block ``i``'s attended values ``(B, H, e)`` from ``Σ_s (a_s/σ_s)(c_s − μ_s)`` ``(B, H, D)``."""
+        if folds is not None:
+            heads = torch.bmm(folds.values[i], centred.permute(1, 2, 0))  # (H, e, D) @ (H, D, B)
+            return heads.permute(2, 0, 1) + folds.value_bias[i]
+        blk = self.blocks[i]
         h, e = blk.num_heads, blk.head_dim
         x_bar = centred * self.token_norm.weight + self.token_norm.bias  # Σ_s a_s LN(c_s)
         p_bar = self.proj(x_bar)  # (B, H, d) = Σ_s a_s Proj(LN(c_s))
         heads = (p_bar.unsqueeze(2) @ blk.v.weight.view(h, e, h * e).transpose(1, 2)).squeeze(2)
         return heads + blk.v.bias.view(h, e)
 
-    def _token_stats(self, tokens: Tensor, mean: Tensor, mask: Tensor) -> tuple[Tensor, Tensor, bool]:
-        """Per-token mean and ``1/σ`` of the raw tokens ``(B, S)`` from one extra pass (``Σ c²``).
+    def _inference_folds(self) -> _InferenceFolds | None:
+        """The parameter-only products, recomputed when a parameter changed in place or was moved.
 
-        Also says whether folding is numerically safe: with ``μ² ≫ σ²`` both ``E[c²] − μ²`` and the folded
-        scores ``(g·c − μ Σg)/σ`` cancel in float32. (``torch.var`` is a slow Welford loop on CPU, ~10×
-        this whole pass, so it is not used.)
+        Parameter objects replaced wholesale (``load_state_dict(assign=True)``) drop the cache through a
+        load hook. ``None`` for parameters made under ``torch.inference_mode`` (no version counter).
+        """
+        folds = self._folds
+        try:
+            if folds is not None and folds.stamp == _stamp(folds.params):
+                return folds
+            params = tuple(self.parameters())
+            self._folds = _InferenceFolds.build(self, params, _stamp(params))
+        except RuntimeError:  # "Inference tensors do not track version counter"
+            return None
+        return self._folds
+
+    def _token_stats(
+        self, tokens: Tensor, sums: Tensor, mask: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor] | None:
+        """Per-token mean, ``1/σ`` and padding ``(B, 1, S)`` of the raw tokens from their sums ``(B, 1, S)``
+        and one more pass (``Σ c²``); ``None`` where folding is not numerically safe.
+
+        With ``μ² ≫ σ²`` both ``E[c²] − μ²`` and the folded scores ``(g·c − μ Σg)/σ`` cancel in float32.
+        (``torch.var`` is a slow Welford loop on CPU, ~10× this whole pass, so it is not used.)
         """
         dim = tokens.shape[-1]
-        var = (torch.linalg.vector_norm(tokens, dim=-1).square() / dim - mean.square()).clamp_min(0.0)
-        risky = (mean.square() > _CANCELLATION_RATIO * (var + self.cfg.ln_eps)) & mask
+        mean = sums / dim
+        mean_sq = mean.square()
+        sq = torch.linalg.vector_norm(tokens, dim=-1).square().unsqueeze(1)  # (B, 1, S)
+        var = (sq / dim - mean_sq).clamp_min(0.0) + self.cfg.ln_eps
+        pad = ~mask.unsqueeze(1)
+        if bool(((mean_sq > _CANCELLATION_RATIO * var) & ~pad).any()):
+            return None
         # Zero stats on padding: an overflowing pad row (inf/NaN stats) then still gets weight exactly 0.
-        pad = ~mask
-        rstd = torch.rsqrt(var + self.cfg.ln_eps).masked_fill(pad, 0.0)
-        return mean.masked_fill(pad, 0.0), rstd, not bool(risky.any())
+        return mean.masked_fill(pad, 0.0), torch.rsqrt(var).masked_fill(pad, 0.0), pad
