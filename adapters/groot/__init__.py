@@ -9,8 +9,18 @@ when a backend is built. :mod:`~fp2_adapters.groot.tcp_codec`, :mod:`~fp2_adapte
 
 from __future__ import annotations
 
-from fp2_adapters.groot.batch import BatchError
-from fp2_adapters.groot.config import GrootBackendConfig, tiny_backend_config, tiny_model_configs
-from fp2_adapters.groot.tcp_codec import TcpDeltaCodec
+from fp2.lazy import lazy_exports
+
+# Resolved on first use: importing the package (as the plugin loader does) stays free of torch.
+__getattr__, __dir__ = lazy_exports(
+    __name__,
+    {
+        "BatchError": "fp2_adapters.groot.batch",
+        "GrootBackendConfig": "fp2_adapters.groot.config",
+        "tiny_backend_config": "fp2_adapters.groot.config",
+        "tiny_model_configs": "fp2_adapters.groot.config",
+        "TcpDeltaCodec": "fp2_adapters.groot.tcp_codec",
+    },
+)
 
 __all__ = ["BatchError", "GrootBackendConfig", "TcpDeltaCodec", "tiny_backend_config", "tiny_model_configs"]

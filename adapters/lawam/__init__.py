@@ -11,9 +11,23 @@ saved with ``save_pretrained``.
 
 from __future__ import annotations
 
-from fp2_adapters.lawam.backend import CHECKPOINT_TYPE, LORA_TARGET_MODULES, LawamBackend
-from fp2_adapters.lawam.config import LawamConfig, VisualEncoderConfig, tiny_config
-from fp2_adapters.lawam.model import LawamModel, LawamOutput, WorldModelOutput
+from fp2.lazy import lazy_exports
+
+# Resolved on first use: importing the package (as the plugin loader does) stays free of torch.
+__getattr__, __dir__ = lazy_exports(
+    __name__,
+    {
+        "CHECKPOINT_TYPE": "fp2_adapters.lawam.backend",
+        "LORA_TARGET_MODULES": "fp2_adapters.lawam.backend",
+        "LawamBackend": "fp2_adapters.lawam.backend",
+        "LawamConfig": "fp2_adapters.lawam.config",
+        "VisualEncoderConfig": "fp2_adapters.lawam.config",
+        "tiny_config": "fp2_adapters.lawam.config",
+        "LawamModel": "fp2_adapters.lawam.model",
+        "LawamOutput": "fp2_adapters.lawam.model",
+        "WorldModelOutput": "fp2_adapters.lawam.model",
+    },
+)
 
 __all__ = [
     "CHECKPOINT_TYPE",

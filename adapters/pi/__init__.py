@@ -7,7 +7,19 @@
 
 from __future__ import annotations
 
-from fp2_adapters.pi.backend import BatchError, Pi0Backend, Pi05Backend, PiBackend
-from fp2_adapters.pi.config import PiBackendConfig, TinyPiArchitecture
+from fp2.lazy import lazy_exports
+
+# Resolved on first use: importing the package (as the plugin loader does) stays free of torch.
+__getattr__, __dir__ = lazy_exports(
+    __name__,
+    {
+        "BatchError": "fp2_adapters.pi.backend",
+        "Pi0Backend": "fp2_adapters.pi.backend",
+        "Pi05Backend": "fp2_adapters.pi.backend",
+        "PiBackend": "fp2_adapters.pi.backend",
+        "PiBackendConfig": "fp2_adapters.pi.config",
+        "TinyPiArchitecture": "fp2_adapters.pi.config",
+    },
+)
 
 __all__ = ["BatchError", "Pi0Backend", "Pi05Backend", "PiBackend", "PiBackendConfig", "TinyPiArchitecture"]

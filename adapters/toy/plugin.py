@@ -7,7 +7,13 @@ from __future__ import annotations
 
 import fp2.plugins
 from fp2.plugins import BackendSpec
-from fp2_adapters.toy.backend import ToyBackend
+
+
+def _create(checkpoint: str | None = None, tiny: bool = False, **overrides: object) -> object:
+    # Imported here, when a backend is built: listing plugins must not import torch.
+    from fp2_adapters.toy.backend import ToyBackend
+
+    return ToyBackend.create(checkpoint=checkpoint, tiny=tiny, **overrides)
 
 
 @fp2.plugins.hookimpl
@@ -15,7 +21,7 @@ def fp2_register_backends(register) -> None:  # type: ignore[no-untyped-def]
     register(
         BackendSpec(
             name="toy",
-            factory=ToyBackend.create,
+            factory=_create,
             description="Toy VLA (image patches + proprio + instruction → action queries), CPU-trainable",
         )
     )

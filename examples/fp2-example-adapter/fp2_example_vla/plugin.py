@@ -3,7 +3,13 @@
 from __future__ import annotations
 
 from fp2.plugins import BackendSpec, hookimpl
-from fp2_example_vla.backend import ExampleVlaBackend
+
+
+def _create(checkpoint: str | None = None, tiny: bool = False, **overrides: object) -> object:
+    # Imported here, when a backend is built: listing plugins must not import torch.
+    from fp2_example_vla.backend import ExampleVlaBackend
+
+    return ExampleVlaBackend.create(checkpoint=checkpoint, tiny=tiny, **overrides)
 
 
 @hookimpl
@@ -11,7 +17,7 @@ def fp2_register_backends(register):
     register(
         BackendSpec(
             name="example_vla",
-            factory=ExampleVlaBackend.create,
+            factory=_create,
             description="ExampleVla (third-party plugin made with `fp2 new-adapter`)",
         )
     )

@@ -4,57 +4,32 @@ Each task module (``flip_box``, ``insert_ev_charger``, ``insert_peg``, ``wipe_cu
 ``make_env(config_overrides=(), variant=None, *, render_images=True, image_size=96, episode_steps=None,
 render_mode=None) -> TaskEnv``, ``VARIANTS`` (held-out novel-object variants: name → ``k=v`` overrides),
 ``INSTRUCTION`` (the language instruction) and ``DESCRIPTION``. Modules are imported only when a task is
-built, so listing plugins stays cheap.
+built. Importing this package registers the four ``fp2/<Task>-v0`` ids with gymnasium (as ``gym_pusht``
+does), so ``gym.make("fp2/InsertPeg-v0")`` works after ``import fp2_plugins.mujoco.tasks``. The names,
+ids and descriptions live in :mod:`fp2_plugins.mujoco.task_catalog`, which imports nothing heavy, so
+listing plugins stays cheap.
 """
 
 from __future__ import annotations
 
 import importlib
 from collections.abc import Sequence
-from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
 
 import gymnasium as gym
 
+from fp2_plugins.mujoco.task_catalog import TASKS, TaskEntry
 
-@dataclass(frozen=True)
-class TaskEntry:
-    name: str
-    module: str
-    gym_id: str
-    description: str
-
-
-TASKS: dict[str, TaskEntry] = {
-    e.name: e
-    for e in (
-        TaskEntry(
-            "flip_box",
-            "fp2_plugins.mujoco.tasks.flip_box",
-            "fp2/FlipBox-v0",
-            "pivot a box about an edge against a wall until it stands (contact point and force vary)",
-        ),
-        TaskEntry(
-            "insert_ev_charger",
-            "fp2_plugins.mujoco.tasks.insert_ev_charger",
-            "fp2/InsertEVCharger-v0",
-            "insert a charger plug into a socket whose detent needs a large axial force",
-        ),
-        TaskEntry(
-            "insert_peg",
-            "fp2_plugins.mujoco.tasks.insert_peg",
-            "fp2/InsertPeg-v0",
-            "insert a round peg into a hole with tight clearance and a small chamfer",
-        ),
-        TaskEntry(
-            "wipe_curve",
-            "fp2_plugins.mujoco.tasks.wipe_curve",
-            "fp2/WipeCurve-v0",
-            "wipe marked regions of a curved surface while keeping the contact force in a band (CR)",
-        ),
-    )
-}
+__all__ = [
+    "TASKS",
+    "TaskEntry",
+    "configure_task",
+    "make_task_env",
+    "register_gym_envs",
+    "task_module",
+    "task_variants",
+]
 
 
 def task_module(name: str) -> ModuleType:
@@ -108,3 +83,6 @@ def register_gym_envs() -> None:
     for entry in TASKS.values():
         if entry.gym_id not in gym.registry:
             gym.register(id=entry.gym_id, entry_point=f"{entry.module}:make_env")
+
+
+register_gym_envs()

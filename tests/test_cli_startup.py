@@ -1,0 +1,43 @@
+"""`fp2 --help` and `fp2 plugins` stay fast: reading the plugins imports no heavy library."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+HEAVY = ("torch", "mujoco", "lerobot", "numba")
+
+PROBE = f"""
+import json, sys
+HEAVY = {HEAVY!r}
+from fp2.cli.app import build_app
+from fp2.cli.plugins_cmd import plugins_listing
+build_app()
+listing = plugins_listing()
+print(json.dumps({{"loaded": [m for m in HEAVY if m in sys.modules], "listing": listing}}))
+"""
+
+
+def test_building_the_cli_and_listing_plugins_imports_no_heavy_library() -> None:
+    res = subprocess.run([sys.executable, "-c", PROBE], check=True, capture_output=True, text=True)
+    out = json.loads(res.stdout)
+    assert out["loaded"] == [], f"imported at start-up: {out['loaded']}"
+    # The listing is complete all the same: every builtin kind, the example adapter, the four tasks.
+    names = {kind: {row["name"] for row in rows} for kind, rows in out["listing"].items()}
+    assert {"toy", "pi0", "pi05", "groot", "lawam", "lingbot_va", "fastwam", "example_vla"} <= names[
+        "backend"
+    ]
+    assert names["task"] == {"flip_box", "insert_ev_charger", "insert_peg", "wipe_curve"}
+    assert names["robot"] >= {"sim_panda"}
+
+
+def test_plugin_factories_still_build() -> None:
+    """The lazy factories import their backend / robot on first use."""
+    from fp2.plugins import FP2PluginManager
+
+    pm = FP2PluginManager()
+    backend = pm.backend("toy").factory(tiny=True)
+    assert backend.infer(backend.make_fake_batch(1)).actions.shape[0] == 1
+    arm = pm.robot("sim_panda").factory(tool="peg")
+    arm.close()
