@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from fp2.datasets.features import WRENCH_KEY
+from fp2.datasets.quiet import no_hf_progress_bars, video_backend
 
 
 class DatasetError(ValueError):
@@ -38,13 +39,15 @@ class EpisodeArrays:
 
 
 def open_dataset(root: str | os.PathLike[str], **kwargs: Any) -> Any:
-    """Open a local LeRobotDataset (never the hub)."""
+    """Open a local LeRobotDataset (never the hub), quietly (:mod:`fp2.datasets.quiet`)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     path = Path(root)
     if not (path / "meta" / "info.json").is_file():
         raise DatasetError(f"dataset {path}: not a LeRobotDataset v3 directory (no meta/info.json)")
-    return LeRobotDataset(f"local/{path.name}", root=path, **kwargs)
+    kwargs.setdefault("video_backend", video_backend())
+    with no_hf_progress_bars():
+        return LeRobotDataset(f"local/{path.name}", root=path, **kwargs)
 
 
 def load_episode_arrays(root_or_dataset: Any, keys: tuple[str, ...] | None = None) -> list[EpisodeArrays]:

@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from fp2.datasets.quiet import no_hf_progress_bars, video_backend
+
 
 class DemoWriter:
     """Collects frames episode by episode; the dataset appears at ``root`` only after :meth:`close`.
@@ -53,6 +55,7 @@ class DemoWriter:
             root=self._tmp,
             robot_type=robot_type,
             use_videos=False,
+            video_backend=video_backend(),
         )
         self.num_episodes = 0
         self._frames_in_episode = 0
@@ -84,7 +87,8 @@ class DemoWriter:
     def save_episode(self) -> None:
         if self._frames_in_episode == 0:
             raise ValueError("DemoWriter.save_episode: the episode has no frames")
-        self.dataset.save_episode()
+        with no_hf_progress_bars():  # its per-episode ``Map:`` bar would print through the caller's
+            self.dataset.save_episode()
         self.num_episodes += 1
         self._frames_in_episode = 0
 
@@ -99,7 +103,8 @@ class DemoWriter:
             return self.root
         if self._frames_in_episode:
             self.discard_episode()
-        self.dataset.finalize()
+        with no_hf_progress_bars():
+            self.dataset.finalize()
         if self.num_episodes == 0:
             self.abort()
             raise ValueError(f"DemoWriter: no episode was saved; nothing written to {self.root}")
