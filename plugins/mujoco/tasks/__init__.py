@@ -22,9 +22,11 @@ import gymnasium as gym
 from fp2_plugins.mujoco.task_catalog import TASKS, TaskEntry
 
 __all__ = [
+    "ACTION_VIEWS",
     "TASKS",
     "TaskEntry",
     "configure_task",
+    "make_gym_env",
     "make_task_env",
     "register_gym_envs",
     "task_module",
@@ -78,11 +80,28 @@ def task_variants(name: str) -> tuple[str, ...]:
     return tuple(sorted(task_module(name).VARIANTS))
 
 
+ACTION_VIEWS: tuple[str, ...] = ("command", "pose")
+
+
+def make_gym_env(name: str, action_view: str = "command", **kwargs: Any) -> Any:
+    """What ``gym.make("fp2/<Task>-v0", ...)`` builds: task ``name`` (kwargs as :func:`make_task_env`)
+    taking FP2's 26-D command (``action_view="command"``) or the 8-D pose + gripper action of a
+    foundation policy (``"pose"``, :class:`fp2_plugins.mujoco.pose_action.PoseAction`)."""
+    if action_view not in ACTION_VIEWS:
+        raise ValueError(f"action_view={action_view!r}: expected one of {ACTION_VIEWS}")
+    env = make_task_env(name, **kwargs)
+    if action_view == "command":
+        return env
+    from fp2_plugins.mujoco.pose_action import PoseAction
+
+    return PoseAction(env, task=name, task_description=task_module(name).INSTRUCTION)
+
+
 def register_gym_envs() -> None:
-    """Register ``fp2/<Task>-v0`` ids with gymnasium (idempotent)."""
+    """Register ``fp2/<Task>-v0`` ids with gymnasium (idempotent; runs when this package is imported)."""
     for entry in TASKS.values():
         if entry.gym_id not in gym.registry:
-            gym.register(id=entry.gym_id, entry_point=f"{entry.module}:make_env")
+            gym.register(id=entry.gym_id, entry_point=f"{__name__}:make_gym_env", kwargs={"name": entry.name})
 
 
 register_gym_envs()
