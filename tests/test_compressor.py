@@ -52,8 +52,10 @@ SHAPES = [  # (B, S, D, d, heads, blocks, final_norm)
 ]
 
 
+@pytest.mark.parametrize("numba", ["1", "0"])  # inference passes as numba kernels, or torch's products
 @pytest.mark.parametrize(("b", "s", "dim", "d", "heads", "blocks", "final_norm"), SHAPES)
-def test_folded_forward_matches_naive(b, s, dim, d, heads, blocks, final_norm, monkeypatch) -> None:
+def test_folded_forward_matches_naive(b, s, dim, d, heads, blocks, final_norm, numba, monkeypatch) -> None:
+    monkeypatch.setenv("FP2_NUMBA", numba)
     cfg = CompressorConfig(
         token_dim=dim, latent_dim=d, num_heads=heads, num_blocks=blocks, final_norm=final_norm
     )

@@ -4,7 +4,8 @@ The main shape is π0.5-sized (S=968 tokens of D=2048, d=256); the toy shape is 
 start use. Both paths are timed in the same run, and their outputs are compared on padded input.
 ``compressor_floor_ms`` times, in the same run, only the products over the tokens that ψ cannot avoid:
 per block one score product ``(H, D) @ Cᵀ`` and one value product ``(H, S) @ C``, plus one statistics
-pass (``Σ c`` and ``Σ c²`` per token) — torch's own kernels, so ψ's distance to it is its overhead.
+pass (``Σ c`` and ``Σ c²`` per token) — torch's own kernels. ψ runs these passes as numba kernels
+(:mod:`fp2.compressor.kernels`, ``compressor_passes: "numba"``) unless ``FP2_NUMBA=0``.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import torch
 
 from fp2.bench.timing import bench_ms, single_thread
 from fp2.compressor import CompressorConfig, ContextCompressor
+from fp2.control import using_numba
 
 PI05_SHAPE: tuple[int, int, int] = (968, 2048, 256)  # (S, D, d)
 TOY_SHAPE: tuple[int, int, int] = (64, 128, 128)
@@ -80,4 +82,5 @@ def run(quick: bool = False) -> dict[str, Any]:
             "compressor_toy_naive_ms": time_compressor_at(TOY_SHAPE, naive=True, iters=iters, warmup=warmup),
             "compressor_toy_shape": list(TOY_SHAPE),
             "compressor_fast_vs_naive_max_abs_diff": fast_vs_naive_max_abs_diff(PI05_SHAPE),
+            "compressor_passes": "numba" if using_numba() else "torch",
         }

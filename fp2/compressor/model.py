@@ -19,7 +19,9 @@ the fast layouts of these products on CPU (``C @ U`` is ~3× slower); the first 
 yields the token sums (a row of ones), and one more pass gives ``Σ c²`` for the variance. No normalised
 or centred copy of the tokens is ever made. Under ``torch.no_grad``/``inference_mode`` the
 parameter-only products (block 0's folded keys, each block's ``(H, e, D)`` key and value maps through
-``W_p``) are cached and rebuilt when a parameter changes; training multiplies right to left instead.
+``W_p``) are cached and rebuilt when a parameter changes, and for float32 CPU tokens the passes run as
+numba kernels (:mod:`fp2.compressor.kernels`; ``FP2_NUMBA=0`` keeps torch's products); training
+multiplies right to left instead.
 The folded sums cancel in float32 when a token's mean dwarfs its spread (``μ² > 4σ²``, rare in hidden
 states, which are roughly zero-centred per token); such a batch is computed by the naive path instead.
 Both paths share the same parameters and agree to float rounding; tests pin that down.
@@ -29,6 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import ModuleType
 
 import torch
 from torch import Tensor, nn
@@ -69,6 +72,17 @@ class CrossAttentionBlock(nn.Module):
 def _stamp(params: tuple[nn.Parameter, ...]) -> tuple[tuple[int, int], ...]:
     """What changes when a parameter is written in place (version) or moved (data pointer)."""
     return tuple((p.data_ptr(), p._version) for p in params)
+
+
+def _use_kernels(tokens: Tensor) -> ModuleType | None:
+    """:mod:`fp2.compressor.kernels` for float32 CPU tokens when Numba is on (``FP2_NUMBA``), else None."""
+    from fp2.control import using_numba
+
+    if tokens.dtype != torch.float32 or tokens.device.type != "cpu" or not using_numba():
+        return None
+    from fp2.compressor import kernels
+
+    return kernels
 
 
 def _drop_folds(module: ContextCompressor, _incompatible_keys: object) -> None:
@@ -165,26 +179,39 @@ class ContextCompressor(nn.Module):
         """Folded path (see module docstring): same ``z`` as :meth:`naive_forward` in ``O(S·D·H)``."""
         tokens = self._check(tokens, mask)
         folds = None if torch.is_grad_enabled() else self._inference_folds()
-        h = self.cfg.num_heads
-        # The first block's query is the learned one, shared by the batch, so its fold is (H, D); a row of
-        # ones beside it makes the same pass over the tokens yield the token sums.
+        h, dim = self.cfg.num_heads, tokens.shape[-1]
+        # The first block's query is the learned one, shared by the batch, so its fold is (H, D); its pass
+        # over the tokens also yields the token sums (torch: a row of ones below it).
         first = folds.first_rows if folds is not None else self._first_rows()
-        cols = tokens.transpose(1, 2)  # (B, D, S): products as (H, D) @ Cᵀ, the fast layout
-        raw_and_sum = torch.matmul(first, cols)  # (B, H + 1, S): pass 1 over the tokens
-        stats = self._token_stats(tokens, raw_and_sum[:, h : h + 1], mask)
+        kernels = _use_kernels(tokens) if folds is not None else None
+        cols = tokens.transpose(1, 2)  # (B, D, S): torch's products as (H, D) @ Cᵀ, the fast layout
+        if kernels is not None:
+            raw, sums_sq = kernels.score_pass(first[:h], tokens, with_stats=True)  # pass 1 over the tokens
+            sums, sq = sums_sq[:, :1], sums_sq[:, 1:]
+        else:
+            raw_and_sum = torch.matmul(first, cols)  # (B, H + 1, S): pass 1 over the tokens
+            raw, sums = raw_and_sum[:, :h], raw_and_sum[:, h : h + 1]
+            sq = torch.linalg.vector_norm(tokens, dim=-1).square().unsqueeze(1)  # Σ c²: one more pass
+        stats = self._token_stats(sums / dim, sq / dim, mask)
         if stats is None:
             return self._naive(tokens, mask)
         mean, rstd, pad = stats  # (B, 1, S) each
         # Scores of the raw tokens, LayerNorm folded in: (g·c_s − μ_s Σg) / σ_s.
-        scores = (raw_and_sum[:, :h] - first[:h].sum(-1, keepdim=True) * mean) * rstd
+        scores = (raw - first[:h].sum(-1, keepdim=True) * mean) * rstd
         q = self.query.expand(tokens.shape[0], -1)
         for i, blk in enumerate(self.blocks):
             if i > 0:
-                g = self._fold_keys(i, q, folds)  # (B, H, D)
-                # pass 1 over the tokens, the mean term fused into the product: g·c_s − μ_s Σg
-                scores = torch.baddbmm(-g.sum(-1, keepdim=True) * mean, g, cols) * rstd
+                g = self._fold_keys(i, q, folds)  # (B, H, D); pass 1 over the tokens:
+                if kernels is not None:
+                    scores = (kernels.score_pass(g, tokens)[0] - g.sum(-1, keepdim=True) * mean) * rstd
+                else:  # the mean term fused into the product
+                    scores = torch.baddbmm(-g.sum(-1, keepdim=True) * mean, g, cols) * rstd
             attn_r = scores.masked_fill(pad, float("-inf")).softmax(dim=-1) * rstd  # (B, H, S): a_s / σ_s
-            pooled = torch.baddbmm(-(attn_r * mean).sum(-1, keepdim=True), attn_r, tokens)  # pass 2
+            mean_term = (attn_r * mean).sum(-1, keepdim=True)
+            if kernels is not None:  # pass 2 over the tokens
+                pooled = kernels.value_pass(attn_r, tokens) - mean_term
+            else:
+                pooled = torch.baddbmm(-mean_term, attn_r, tokens)
             q = blk.finish(q, self._fold_values(i, pooled, folds))  # pooled = Σ_s (a_s/σ_s)(c_s − μ_s)
         return self.final_norm(q)
 
@@ -233,19 +260,16 @@ class ContextCompressor(nn.Module):
         return self._folds
 
     def _token_stats(
-        self, tokens: Tensor, sums: Tensor, mask: Tensor
+        self, mean: Tensor, mean_sq_tokens: Tensor, mask: Tensor
     ) -> tuple[Tensor, Tensor, Tensor] | None:
-        """Per-token mean, ``1/σ`` and padding ``(B, 1, S)`` of the raw tokens from their sums ``(B, 1, S)``
-        and one more pass (``Σ c²``); ``None`` where folding is not numerically safe.
+        """Per-token mean, ``1/σ`` and padding ``(B, 1, S)`` from ``E[c]`` and ``E[c²]`` ``(B, 1, S)``;
+        ``None`` where folding is not numerically safe.
 
         With ``μ² ≫ σ²`` both ``E[c²] − μ²`` and the folded scores ``(g·c − μ Σg)/σ`` cancel in float32.
         (``torch.var`` is a slow Welford loop on CPU, ~10× this whole pass, so it is not used.)
         """
-        dim = tokens.shape[-1]
-        mean = sums / dim
         mean_sq = mean.square()
-        sq = torch.linalg.vector_norm(tokens, dim=-1).square().unsqueeze(1)  # (B, 1, S)
-        var = (sq / dim - mean_sq).clamp_min(0.0) + self.cfg.ln_eps
+        var = (mean_sq_tokens - mean_sq).clamp_min(0.0) + self.cfg.ln_eps
         pad = ~mask.unsqueeze(1)
         if bool(((mean_sq > _CANCELLATION_RATIO * var) & ~pad).any()):
             return None
