@@ -15,6 +15,10 @@ WRENCH_NAMES: tuple[str, ...] = ("fx", "fy", "fz", "tx", "ty", "tz")
 TWIST_NAMES: tuple[str, ...] = ("vx", "vy", "vz", "wx", "wy", "wz")
 WRENCH_KEY = "observation.wrench"
 FP2_META_FILE = "fp2.json"  # in <dataset>/meta/: which task/variant/seeds produced a sim dataset
+# Key in the wrench feature's ``info`` naming the FP2 task that recorded the dataset. Feature ``info``
+# blocks are carried over by lerobot's own dataset tools (lerobot-edit-dataset: delete_episodes, split,
+# remove_feature, convert to video), which drop unknown files such as meta/fp2.json.
+RECORDED_TASK_INFO_KEY = "fp2_task"
 TWIST_KEY = "observation.twist"
 
 WRENCH_FEATURE_INFO: dict[str, Any] = {
@@ -43,8 +47,13 @@ def demo_features(
     with_twist: bool = True,
     with_expert_labels: bool = True,
     action_names: tuple[str, ...] = POSE_NAMES,
+    task: str | None = None,
 ) -> dict[str, dict[str, Any]]:
-    """``features`` for ``LeRobotDataset.create``: images (PNG), state, wrench, twist, action, labels."""
+    """``features`` for ``LeRobotDataset.create``: images (PNG), state, wrench, twist, action, labels.
+
+    ``task`` (the FP2 sim task recording it) goes into the wrench feature's ``info`` (see
+    :data:`RECORDED_TASK_INFO_KEY`); label recovery picks its preset from it.
+    """
     h, w = image_hw
     feats: dict[str, dict[str, Any]] = {}
     for cam in cameras:
@@ -63,7 +72,7 @@ def demo_features(
         "dtype": "float32",
         "shape": (6,),
         "names": list(WRENCH_NAMES),
-        "info": dict(WRENCH_FEATURE_INFO),
+        "info": dict(WRENCH_FEATURE_INFO) | ({RECORDED_TASK_INFO_KEY: task} if task is not None else {}),
     }
     if with_twist:
         feats[TWIST_KEY] = {

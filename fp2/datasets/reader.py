@@ -78,12 +78,21 @@ def load_episode_arrays(root_or_dataset: Any, keys: tuple[str, ...] | None = Non
 
 
 def dataset_task(root: str | os.PathLike[str]) -> str | None:
-    """The FP2 sim task that recorded the dataset (``meta/fp2.json``), or None for other datasets."""
+    """The FP2 sim task that recorded the dataset, or None for other datasets: from the wrench feature's
+    ``info`` in ``meta/info.json`` (kept by lerobot's dataset tools), else ``meta/fp2.json`` (older
+    datasets)."""
     import json
 
-    from fp2.datasets.features import FP2_META_FILE
+    from fp2.datasets.features import FP2_META_FILE, RECORDED_TASK_INFO_KEY
 
-    path = Path(root) / "meta" / FP2_META_FILE
+    meta = Path(root) / "meta"
+    info_path = meta / "info.json"
+    if info_path.is_file():
+        wrench = json.loads(info_path.read_text()).get("features", {}).get(WRENCH_KEY) or {}
+        task = (wrench.get("info") or {}).get(RECORDED_TASK_INFO_KEY)
+        if task is not None:
+            return str(task)
+    path = meta / FP2_META_FILE
     return json.loads(path.read_text()).get("task") if path.is_file() else None
 
 

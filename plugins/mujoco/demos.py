@@ -39,7 +39,7 @@ def record_demos(
         raise ValueError(f"--episodes: expected >= 1, got {episodes}")
     instruction = task_module(task).INSTRUCTION
     env = make_task_env(task, overrides, variant, render_images=True, image_size=image_size)
-    features = demo_features(CAMERAS, (image_size, image_size))
+    features = demo_features(CAMERAS, (image_size, image_size), task=task)
     features["observation.wrench"]["info"] = {
         **features["observation.wrench"]["info"],
         **env.wrench_feature_info(),
@@ -92,6 +92,7 @@ def record_demos(
         "seeds": seeds,
         "out": str(Path(out)),
     }
-    # Which task made the dataset, so label recovery can pick the task's label preset.
+    # The whole recording recipe (the task alone also sits in the wrench feature's info, which survives
+    # lerobot's dataset tools).
     (Path(out) / "meta" / FP2_META_FILE).write_text(json.dumps(result, indent=2) + "\n")
     return result
