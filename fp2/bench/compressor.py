@@ -10,6 +10,8 @@ pass (``Σ c`` and ``Σ c²`` per token) — torch's own kernels. ψ runs these 
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from typing import Any
 
 import torch
@@ -34,17 +36,28 @@ def _setup(shape: tuple[int, int, int], seed: int) -> tuple[ContextCompressor, t
 
 
 def time_compressor_at(
-    shape: tuple[int, int, int], *, naive: bool = False, iters: int = 100, warmup: int = 10, seed: int = 0
+    shape: tuple[int, int, int],
+    *,
+    naive: bool = False,
+    iters: int = 100,
+    warmup: int = 10,
+    seed: int = 0,
+    clock: Callable[[], float] = time.perf_counter,
 ) -> dict[str, float]:
     """``{"median", "p99"}`` ms of ψ (folded, or ``naive``) at ``shape = (S, D, d)``, batch 1, one thread."""
     model, tokens, mask = _setup(shape, seed)
     fn = model.naive_forward if naive else model.forward
     with single_thread(), torch.inference_mode():
-        return bench_ms(lambda: fn(tokens, mask), iters=iters, warmup=warmup)
+        return bench_ms(lambda: fn(tokens, mask), iters=iters, warmup=warmup, clock=clock)
 
 
 def time_floor_at(
-    shape: tuple[int, int, int], *, iters: int = 100, warmup: int = 10, seed: int = 0
+    shape: tuple[int, int, int],
+    *,
+    iters: int = 100,
+    warmup: int = 10,
+    seed: int = 0,
+    clock: Callable[[], float] = time.perf_counter,
 ) -> dict[str, float]:
     """``{"median", "p99"}`` ms of the token products ψ cannot avoid at ``shape`` (see module docstring)."""
     model, tokens, _ = _setup(shape, seed)
@@ -60,7 +73,7 @@ def time_floor_at(
             torch.matmul(keys, cols), torch.bmm(weights, tokens)
 
     with single_thread(), torch.inference_mode():
-        return bench_ms(products, iters=iters, warmup=warmup)
+        return bench_ms(products, iters=iters, warmup=warmup, clock=clock)
 
 
 def fast_vs_naive_max_abs_diff(shape: tuple[int, int, int], *, seed: int = 0) -> float:
@@ -72,6 +85,7 @@ def fast_vs_naive_max_abs_diff(shape: tuple[int, int, int], *, seed: int = 0) ->
 
 def run(quick: bool = False) -> dict[str, Any]:
     iters, naive_it, warmup = (30, 10, 3) if quick else (200, 50, 10)
+    cpu = time.thread_time
     with single_thread():
         return {
             "compressor_ms": time_compressor_at(PI05_SHAPE, iters=iters, warmup=warmup),
@@ -83,4 +97,13 @@ def run(quick: bool = False) -> dict[str, Any]:
             "compressor_toy_shape": list(TOY_SHAPE),
             "compressor_fast_vs_naive_max_abs_diff": fast_vs_naive_max_abs_diff(PI05_SHAPE),
             "compressor_passes": "numba" if using_numba() else "torch",
+            # The same three at the main shape in this thread's CPU time (medians): on a shared machine
+            # other processes' time slices inflate the wall times above, not these.
+            "compressor_thread_cpu_ms": {
+                "psi": time_compressor_at(PI05_SHAPE, iters=iters, warmup=warmup, clock=cpu)["median"],
+                "naive": time_compressor_at(PI05_SHAPE, naive=True, iters=naive_it, warmup=warmup, clock=cpu)[
+                    "median"
+                ],
+                "floor": time_floor_at(PI05_SHAPE, iters=iters, warmup=warmup, clock=cpu)["median"],
+            },
         }

@@ -38,18 +38,31 @@ def summarize_ms(samples_s: list[float]) -> dict[str, float]:
     return {"median": round(statistics.median(ms), 4), "p99": round(percentile(ms, 0.99), 4)}
 
 
-def time_call(fn: Callable[[], object], *, iters: int = 200, warmup: int = 20) -> list[float]:
-    """Wall time of ``fn()`` per call in seconds, after ``warmup`` untimed calls."""
+def time_call(
+    fn: Callable[[], object],
+    *,
+    iters: int = 200,
+    warmup: int = 20,
+    clock: Callable[[], float] = time.perf_counter,
+) -> list[float]:
+    """Time of ``fn()`` per call in seconds by ``clock`` (wall time; ``time.thread_time`` for this thread's
+    CPU time, which other processes on a shared machine do not inflate), after ``warmup`` untimed calls."""
     for _ in range(warmup):
         fn()
     out = []
     for _ in range(iters):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        out.append(time.perf_counter() - t0)
+        out.append(clock() - t0)
     return out
 
 
-def bench_ms(fn: Callable[[], object], *, iters: int = 200, warmup: int = 20) -> dict[str, float]:
+def bench_ms(
+    fn: Callable[[], object],
+    *,
+    iters: int = 200,
+    warmup: int = 20,
+    clock: Callable[[], float] = time.perf_counter,
+) -> dict[str, float]:
     """``time_call`` summarised as ``{"median", "p99"}`` ms."""
-    return summarize_ms(time_call(fn, iters=iters, warmup=warmup))
+    return summarize_ms(time_call(fn, iters=iters, warmup=warmup, clock=clock))
