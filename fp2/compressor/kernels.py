@@ -18,43 +18,29 @@ HEAD_GROUP = 8  # heads per read of a token row: 8 dot products (+ 2 sums) stay 
 
 
 @njit(fastmath=True, boundscheck=False, cache=True, nogil=True)
-def _scores(
-    tokens: np.ndarray, keys: np.ndarray, out: np.ndarray, stats: np.ndarray, with_stats: bool
-) -> None:
-    """``out (Hp, S) = keys (Hp, D) @ tokens (S, D)ᵀ`` (``Hp`` a multiple of 8); with ``with_stats`` also
-    ``stats[0, s] = Σ_j c_sj`` and ``stats[1, s] = Σ_j c_sj²``."""
+def _scores(tokens: np.ndarray, keys: np.ndarray, out: np.ndarray, stats: np.ndarray) -> None:
+    """``out (Hp, S) = keys (Hp, D) @ tokens (S, D)ᵀ`` (``Hp`` a multiple of 8), ``stats[0, s] = Σ_j c_sj``
+    and ``stats[1, s] = Σ_j c_sj²`` (two more accumulators: nearly free in a loop bound by its loads)."""
     s_len, dim = tokens.shape
     for s in range(s_len):
         for h in range(0, keys.shape[0], HEAD_GROUP):
             a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = np.float32(0.0)
             t1 = t2 = np.float32(0.0)
-            if with_stats and h == 0:
-                for j in range(dim):
-                    c = tokens[s, j]
-                    a0 += keys[h, j] * c
-                    a1 += keys[h + 1, j] * c
-                    a2 += keys[h + 2, j] * c
-                    a3 += keys[h + 3, j] * c
-                    a4 += keys[h + 4, j] * c
-                    a5 += keys[h + 5, j] * c
-                    a6 += keys[h + 6, j] * c
-                    a7 += keys[h + 7, j] * c
-                    t1 += c
-                    t2 += c * c
-                stats[0, s], stats[1, s] = t1, t2
-            else:
-                for j in range(dim):
-                    c = tokens[s, j]
-                    a0 += keys[h, j] * c
-                    a1 += keys[h + 1, j] * c
-                    a2 += keys[h + 2, j] * c
-                    a3 += keys[h + 3, j] * c
-                    a4 += keys[h + 4, j] * c
-                    a5 += keys[h + 5, j] * c
-                    a6 += keys[h + 6, j] * c
-                    a7 += keys[h + 7, j] * c
+            for j in range(dim):
+                c = tokens[s, j]
+                a0 += keys[h, j] * c
+                a1 += keys[h + 1, j] * c
+                a2 += keys[h + 2, j] * c
+                a3 += keys[h + 3, j] * c
+                a4 += keys[h + 4, j] * c
+                a5 += keys[h + 5, j] * c
+                a6 += keys[h + 6, j] * c
+                a7 += keys[h + 7, j] * c
+                t1 += c
+                t2 += c * c
             out[h, s], out[h + 1, s], out[h + 2, s], out[h + 3, s] = a0, a1, a2, a3
             out[h + 4, s], out[h + 5, s], out[h + 6, s], out[h + 7, s] = a4, a5, a6, a7
+        stats[0, s], stats[1, s] = t1, t2
 
 
 @njit(fastmath=True, boundscheck=False, cache=True, nogil=True)
@@ -82,9 +68,9 @@ def _array(t: Tensor) -> np.ndarray:
     return t.detach().contiguous().numpy()
 
 
-def score_pass(keys: Tensor, tokens: Tensor, *, with_stats: bool = False) -> tuple[Tensor, Tensor | None]:
-    """Raw scores ``(B, H, S)`` of ``keys`` ``(H, D)`` or ``(B, H, D)`` against ``tokens`` ``(B, S, D)``;
-    with ``with_stats`` also ``(B, 2, S)``: each token's ``Σ c`` and ``Σ c²``."""
+def score_pass(keys: Tensor, tokens: Tensor) -> tuple[Tensor, Tensor]:
+    """Raw scores ``(B, H, S)`` of ``keys`` ``(H, D)`` or ``(B, H, D)`` against ``tokens`` ``(B, S, D)``,
+    and ``(B, 2, S)``: each token's ``Σ c`` and ``Σ c²`` from the same read."""
     b, s_len, _ = tokens.shape
     heads = keys.shape[-2]
     padded = -(-heads // HEAD_GROUP) * HEAD_GROUP
@@ -94,8 +80,8 @@ def score_pass(keys: Tensor, tokens: Tensor, *, with_stats: bool = False) -> tup
     stats = np.empty((b, 2, s_len), np.float32)
     cols = _array(tokens)
     for i in range(b):
-        _scores(cols[i], key_rows[i], out[i], stats[i], with_stats)
-    return torch.from_numpy(out[:, :heads]), torch.from_numpy(stats) if with_stats else None
+        _scores(cols[i], key_rows[i], out[i], stats[i])
+    return torch.from_numpy(out[:, :heads]), torch.from_numpy(stats)
 
 
 def value_pass(weights: Tensor, tokens: Tensor) -> Tensor:

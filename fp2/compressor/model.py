@@ -186,7 +186,7 @@ class ContextCompressor(nn.Module):
         kernels = _use_kernels(tokens) if folds is not None else None
         cols = tokens.transpose(1, 2)  # (B, D, S): torch's products as (H, D) @ Cᵀ, the fast layout
         if kernels is not None:
-            raw, sums_sq = kernels.score_pass(first[:h], tokens, with_stats=True)  # pass 1 over the tokens
+            raw, sums_sq = kernels.score_pass(first[:h], tokens)  # pass 1 over the tokens
             sums, sq = sums_sq[:, :1], sums_sq[:, 1:]
         else:
             raw_and_sum = torch.matmul(first, cols)  # (B, H + 1, S): pass 1 over the tokens
