@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from fp2.datasets.features import WRENCH_KEY
+from fp2.datasets.quiet import no_hf_progress_bars, video_backend
 from fp2.errors import FP2Error
 
 
@@ -43,7 +44,7 @@ class EpisodeArrays:
 
 
 def open_dataset(root: str | os.PathLike[str], **kwargs: Any) -> Any:
-    """Open a local LeRobotDataset (never the hub)."""
+    """Open a local LeRobotDataset (never the hub), quietly (:mod:`fp2.datasets.quiet`)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     path = Path(root)
@@ -54,7 +55,8 @@ def open_dataset(root: str | os.PathLike[str], **kwargs: Any) -> Any:
         json.loads(info.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise DatasetError(f"dataset {path}: meta/info.json is not valid JSON ({e})") from e
-    with _quiet_loaders():
+    kwargs.setdefault("video_backend", video_backend())
+    with _quiet_loaders(), no_hf_progress_bars():
         try:
             return LeRobotDataset(f"local/{path.name}", root=path, **kwargs)
         except Exception as e:  # the loader's errors (arrow, datasets) say neither dataset nor file
@@ -128,12 +130,21 @@ def load_episode_arrays(root_or_dataset: Any, keys: tuple[str, ...] | None = Non
 
 
 def dataset_task(root: str | os.PathLike[str]) -> str | None:
-    """The FP2 sim task that recorded the dataset (``meta/fp2.json``), or None for other datasets."""
+    """The FP2 sim task that recorded the dataset, or None for other datasets: from the wrench feature's
+    ``info`` in ``meta/info.json`` (kept by lerobot's dataset tools), else ``meta/fp2.json`` (older
+    datasets)."""
     import json
 
-    from fp2.datasets.features import FP2_META_FILE
+    from fp2.datasets.features import FP2_META_FILE, RECORDED_TASK_INFO_KEY
 
-    path = Path(root) / "meta" / FP2_META_FILE
+    meta = Path(root) / "meta"
+    info_path = meta / "info.json"
+    if info_path.is_file():
+        wrench = json.loads(info_path.read_text()).get("features", {}).get(WRENCH_KEY) or {}
+        task = (wrench.get("info") or {}).get(RECORDED_TASK_INFO_KEY)
+        if task is not None:
+            return str(task)
+    path = meta / FP2_META_FILE
     return json.loads(path.read_text()).get("task") if path.is_file() else None
 
 
