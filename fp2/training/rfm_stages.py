@@ -18,7 +18,8 @@ import torch
 
 from fp2 import __version__, lora
 from fp2.backend import RFMBackend
-from fp2.checkpoint import CheckpointError, atomic_directory
+from fp2.checkpoint import CheckpointError, atomic_directory, read_json_object
+from fp2.fingerprint import datasets_fingerprints, tree_fingerprint
 from fp2.plugins import get_plugin_manager
 from fp2.training.data import ChunkDataset, collate, load_dataset
 from fp2.training.loop import TrainConfig, TrainResult, train
@@ -83,8 +84,16 @@ def pretrain_toy(
     backend = ToyBackend.create(seed=config.seed, **(toy_overrides or {}))
     data = _chunk_dataset(backend, datasets)
     _fit_normalization(backend, data, seed=config.seed)
+    key = {"stage": "pretrain", "toy": toy_overrides or {}, "datasets": datasets_fingerprints(datasets)}
     result = train(
-        backend.module, _loss(backend), data, config, out_dir=out, description="stage 0: pretrain toy"
+        backend.module,
+        _loss(backend),
+        data,
+        config,
+        out_dir=out,
+        description="stage 0: pretrain toy",
+        show_progress=show_progress,
+        resume_key=key,
     )
     backend.save(out)  # replaces the directory (and its resume state) atomically
     _write_summary(
@@ -108,6 +117,8 @@ def adapt_backend(
     spec = get_plugin_manager().backend(backend_name)
     torch.manual_seed(config.train.seed)
     backend = spec.factory(checkpoint=None if base is None else str(base), tiny=tiny)
+    if not getattr(backend, "trainable", True):  # e.g. the privileged oracle: nothing to adapt
+        return _save_untrained(backend_name, backend, datasets, out)
     data = _chunk_dataset(backend, datasets)
     if base is None:
         _fit_normalization(backend, data, seed=config.train.seed)
@@ -117,6 +128,13 @@ def adapt_backend(
     else:
         lora.apply_lora(backend, rank=config.lora_rank, alpha=config.lora_alpha, dropout=config.lora_dropout)
     mode_text = "full" if config.full else f"LoRA r={config.lora_rank}"
+    key = {
+        "stage": "adapt",
+        "backend": backend_name,
+        "base": None if base is None else tree_fingerprint(base),
+        "mode": mode_text,
+        "datasets": datasets_fingerprints(datasets),
+    }
     result = train(
         backend.module,
         _loss(backend),
@@ -125,6 +143,7 @@ def adapt_backend(
         out_dir=out,
         description=f"stage 1: adapt {backend_name} ({mode_text})",
         show_progress=show_progress,
+        resume_key=key,
     )
     target = Path(out)
     with atomic_directory(target) as tmp:
@@ -149,15 +168,34 @@ def adapt_backend(
     return result
 
 
+def _save_untrained(
+    backend_name: str,
+    backend: RFMBackend,
+    datasets: Sequence[str | os.PathLike[str]],
+    out: str | os.PathLike[str],
+) -> TrainResult:
+    """Stage 1 for a backend with ``trainable = False``: its weights as they are, marked ``untrained``."""
+    result = TrainResult(steps=0)
+    with atomic_directory(Path(out)) as tmp:
+        backend.save(tmp / "weights")
+        header = {
+            "type": ADAPTED_TYPE,
+            "fp2_version": __version__,
+            "backend": backend_name,
+            "base": None,
+            "mode": "untrained",
+            "lora_rank": None,
+            "datasets": _paths(datasets),
+            "result": _summary(result),
+        }
+        _write_summary(tmp / ADAPTED_FILE, header)
+    return result
+
+
 def load_adapted_backend(directory: str | os.PathLike[str]) -> RFMBackend:
     """The frozen stage-1 backend from ``directory`` (base + adapter, or full weights)."""
     d = Path(directory)
-    path = d / ADAPTED_FILE
-    if not path.is_file():
-        raise CheckpointError(f"adapted backend {d}: missing {ADAPTED_FILE} (run `fp2 adapt` first)")
-    header = json.loads(path.read_text())
-    if header.get("type") != ADAPTED_TYPE:
-        raise CheckpointError(f"adapted backend {d}: {ADAPTED_FILE} has type {header.get('type')!r}")
+    header = read_adapted_header(d)
     spec = get_plugin_manager().backend(header["backend"])
     if header["mode"] == "lora":
         if header["base"] is None or not Path(header["base"]).exists():
@@ -170,7 +208,27 @@ def load_adapted_backend(directory: str | os.PathLike[str]) -> RFMBackend:
 
 
 def adapted_backend_name(directory: str | os.PathLike[str]) -> str:
-    return json.loads((Path(directory) / ADAPTED_FILE).read_text())["backend"]
+    return str(read_adapted_header(directory)["backend"])
+
+
+def read_adapted_header(directory: str | os.PathLike[str]) -> dict[str, Any]:
+    """``fp2_adapted.json`` of a stage-1 output, checked (a clear error for a missing or foreign one)."""
+    d = Path(directory)
+    header = read_json_object(d / ADAPTED_FILE, where=f"adapted backend {d}", hint=" (run `fp2 adapt` first)")
+    if header.get("type") != ADAPTED_TYPE:
+        raise CheckpointError(
+            f"adapted backend {d}: {ADAPTED_FILE} has type {header.get('type')!r}, expected {ADAPTED_TYPE!r}"
+        )
+    return header
+
+
+def adapted_fingerprint(directory: str | os.PathLike[str]) -> str:
+    """Fingerprint of a stage-1 output, including the base checkpoint a LoRA adapter sits on."""
+    header = read_adapted_header(directory)
+    own = tree_fingerprint(directory)
+    if header.get("mode") == "lora" and header.get("base"):
+        return tree_fingerprint(header["base"])[:8] + own[:8]
+    return own
 
 
 def _paths(datasets: Sequence[str | os.PathLike[str]]) -> list[str]:

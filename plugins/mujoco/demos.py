@@ -26,12 +26,15 @@ def record_demos(
     image_size: int = 64,
     max_attempts_factor: int = 3,
     progress: Callable[[int, int], None] | None = None,
+    overwrite: bool = False,
 ) -> dict[str, Any]:
     """Write ``episodes`` successful expert episodes (seeds ``seed``, ``seed + 1``, ...) to ``out``.
 
     Like a teleoperator, failed attempts are discarded and the next seed is tried, up to
-    ``max_attempts_factor × episodes`` attempts. ``action`` is the TCP pose actually reached at the next
-    step (+ gripper command), as a pose-recording teleoperation rig stores it.
+    ``max_attempts_factor × episodes`` attempts. ``action`` is the expert's *commanded* reference pose
+    (+ gripper command), as lerobot records a leader arm's command: the camera-only plan, so the RFM's
+    training target carries no motion that depends on the world's unobservable part (the compliant
+    millimetres the force axes absorbed show up in ``observation.state``, not in ``action``).
     """
     from fp2_plugins.mujoco.tasks import make_task_env, task_module
 
@@ -39,14 +42,16 @@ def record_demos(
         raise ValueError(f"--episodes: expected >= 1, got {episodes}")
     instruction = task_module(task).INSTRUCTION
     env = make_task_env(task, overrides, variant, render_images=True, image_size=image_size)
-    features = demo_features(CAMERAS, (image_size, image_size))
+    features = demo_features(CAMERAS, (image_size, image_size), task=task)
     features["observation.wrench"]["info"] = {
         **features["observation.wrench"]["info"],
         **env.wrench_feature_info(),
     }
     saved, attempts, seeds, failed = 0, 0, [], []
     try:
-        with DemoWriter(out, features=features, fps=50, robot_type="fp2_sim_panda") as writer:
+        with DemoWriter(
+            out, features=features, fps=50, robot_type="fp2_sim_panda", overwrite=overwrite
+        ) as writer:
 
             def add(rec: StepRecord) -> None:
                 obs = rec.observation
@@ -56,7 +61,7 @@ def record_demos(
                         "observation.state": obs["agent_pos"],
                         "observation.wrench": obs["wrench"],
                         "observation.twist": rec.twist_tcp,
-                        "action": np.concatenate([rec.reached_pose, [rec.gripper]]),
+                        "action": np.concatenate([rec.command[:7], [rec.gripper]]),
                         "task": instruction,
                         **expert_label_features(rec.command, rec.phase),
                     }
@@ -92,6 +97,7 @@ def record_demos(
         "seeds": seeds,
         "out": str(Path(out)),
     }
-    # Which task made the dataset, so label recovery can pick the task's label preset.
+    # The whole recording recipe (the task alone also sits in the wrench feature's info, which survives
+    # lerobot's dataset tools).
     (Path(out) / "meta" / FP2_META_FILE).write_text(json.dumps(result, indent=2) + "\n")
     return result
