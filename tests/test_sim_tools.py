@@ -34,8 +34,17 @@ def test_demos_write_a_dataset_lerobot_reloads_with_wrench_and_stats(tmp_path: P
     assert {"mean", "std"} <= set(ds.meta.stats[WRENCH_KEY])
     assert dataset_task(tmp_path / "d") == "insert_ev_charger"
     ep = load_episode_arrays(ds)[0]
-    # "action" is the pose reached at the next step: it equals the next frame's measured state.
-    np.testing.assert_allclose(ep["action"][:-1, :7], ep["observation.state"][1:, :7], atol=1e-5)
+    # "action" is the expert's commanded reference (the camera-only plan), not the reached pose.
+    from fp2_plugins.mujoco.rollouts import run_expert
+    from fp2_plugins.mujoco.tasks import make_task_env
+
+    env = make_task_env("insert_ev_charger", render_images=False)
+    try:
+        plan = run_expert(env, 0).reference_poses
+    finally:
+        env.close()
+    np.testing.assert_allclose(ep["action"][:, :7], plan, atol=1e-6)
+    assert np.abs(ep["action"][:-1, :7] - ep["observation.state"][1:, :7]).max() > 1e-4
     assert ep["expert.mask"].max() == 1.0 and np.abs(ep[WRENCH_KEY][:, :3]).max() > 20.0  # the latch push
     sample = ds[3]
     assert tuple(sample["observation.images.wrist"].shape) == (3, 16, 16) and sample["task"]
