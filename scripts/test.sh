@@ -10,4 +10,21 @@ export MUJOCO_GL="${MUJOCO_GL:-egl}"
 # The example third-party adapter must be discovered through its installed entry point.
 .venv/bin/fp2 plugins --json | .venv/bin/python -c "import json,sys; d=json.load(sys.stdin); \
 names=[b['name'] for b in d['backend']]; assert 'example_vla' in names, names; print('fp2 plugins:', names)"
-.venv/bin/python -m pytest tests examples/fp2-example-adapter/tests -q "$@"
+# The counts are also printed from the JUnit report, so the closing line survives whatever a test does
+# to the terminal (in the full suite pytest's own summary line has gone missing); the exit code is pytest's.
+REPORT="$ROOT/.pytest-report.xml"
+set +e
+.venv/bin/python -m pytest tests examples/fp2-example-adapter/tests -q --junitxml="$REPORT" "$@"
+rc=$?
+set -e
+.venv/bin/python - "$REPORT" <<'PY' || true
+import sys
+import xml.etree.ElementTree as ET
+
+suites = ET.parse(sys.argv[1]).getroot()
+suites = [suites] if suites.tag == "testsuite" else list(suites)
+n = {k: sum(int(s.get(k, 0)) for s in suites) for k in ("tests", "failures", "errors", "skipped")}
+failed = n["failures"] + n["errors"]
+print(f"pytest: {n['tests'] - failed - n['skipped']} passed, {failed} failed, {n['skipped']} skipped")
+PY
+exit $rc
