@@ -143,6 +143,18 @@ def run_expert(
     )
 
 
+def _outcome(env: Any, seed: int, perturb_seed: int | None, success: bool) -> ReplayEpisode:
+    """The scored end of a replay-style rollout in ``env``'s current state."""
+    return ReplayEpisode(
+        seed=seed,
+        perturb_seed=perturb_seed,
+        success=success,
+        score=float(env.score()),
+        failure_category=None if success else env.failure_category(),
+        reached_contact_phase=bool(env.reached_contact_phase()),
+    )
+
+
 def replay_poses(
     env: Any, seed: int, perturb_seed: int | None, poses: np.ndarray, gripper: np.ndarray
 ) -> ReplayEpisode:
@@ -164,15 +176,7 @@ def replay_poses(
         tracker.update(bool(info["is_success"]))
         if terminated:
             break
-    success = tracker.finish(bool(info["is_success"]))
-    return ReplayEpisode(
-        seed=seed,
-        perturb_seed=perturb_seed,
-        success=success,
-        score=float(env.score()),
-        failure_category=None if success else env.failure_category(),
-        reached_contact_phase=bool(env.reached_contact_phase()),
-    )
+    return _outcome(env, seed, perturb_seed, tracker.finish(bool(info["is_success"])))
 
 
 def run_regulation_bound(
@@ -202,15 +206,7 @@ def run_regulation_bound(
         tracker.update(bool(info["is_success"]))
         if terminated or truncated or tracker.done:
             break
-    success = tracker.finish(bool(info["is_success"]))
-    return ReplayEpisode(
-        seed=seed,
-        perturb_seed=perturb_seed,
-        success=success,
-        score=float(env.score()),
-        failure_category=None if success else env.failure_category(),
-        reached_contact_phase=bool(env.reached_contact_phase()),
-    )
+    return _outcome(env, seed, perturb_seed, tracker.finish(bool(info["is_success"])))
 
 
 def sim_check(
