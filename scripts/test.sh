@@ -11,7 +11,7 @@ export MUJOCO_GL="${MUJOCO_GL:-egl}"
 .venv/bin/fp2 plugins --json | .venv/bin/python -c "import json,sys; d=json.load(sys.stdin); \
 names=[b['name'] for b in d['backend']]; assert 'example_vla' in names, names; print('fp2 plugins:', names)"
 # The counts are also printed from the JUnit report, so the closing line survives whatever a test does
-# to the terminal (in the full suite pytest's own summary line has gone missing); the exit code is pytest's.
+# to the terminal (it went missing in two full runs with extra pytest options); the exit code is pytest's.
 REPORT="$ROOT/.pytest-report.xml"
 set +e
 .venv/bin/python -m pytest tests examples/fp2-example-adapter/tests -q --junitxml="$REPORT" "$@"
