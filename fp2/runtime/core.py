@@ -72,9 +72,8 @@ class RuntimeCore:
                 f"robot runs {ticks} law ticks per period; RuntimeConfig control_hz / policy_hz = "
                 f"{config.ticks_per_step}"
             )
-        if getattr(stack.backend, "privileged", False) and not callable(
-            getattr(robot, "privileged_observation", None)
-        ):
+        self._privileged = bool(getattr(stack.backend, "privileged", False))
+        if self._privileged and not callable(getattr(robot, "privileged_observation", None)):
             raise ConfigError(
                 f"backend {stack.name!r} is privileged (sim diagnostics only) and needs a robot with "
                 f"privileged_observation(); {type(robot).__name__} has none"
@@ -144,7 +143,7 @@ class RuntimeCore:
             if missing:
                 images.update(self.robot.read_images(missing))
             batch = self.stack.make_batch(state, images)
-            if getattr(self.stack.backend, "privileged", False):
+            if self._privileged:
                 batch.update(self.robot.privileged_observation(float(state.time_s)))  # type: ignore[attr-defined]
         except Exception as e:  # no observation this slot: the old chunk keeps running
             self.log.event(step, state.time_s, "runtime", "rfm_skipped", f"{type(e).__name__}: {e}")

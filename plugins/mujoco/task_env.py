@@ -157,6 +157,7 @@ class TaskEnv(gym.Env, abc.ABC):
         self._steps = 0
         self._unstable = False
         self._perturb_rng: np.random.Generator | None = None
+        self._expert_cache: tuple[int, np.ndarray] | None = None  # (env step, command) of the expert
 
     # ------------------------------------------------------------------ what a task provides
     @abc.abstractmethod
@@ -215,6 +216,7 @@ class TaskEnv(gym.Env, abc.ABC):
         perturb = (options or {}).get("perturb_seed")
         self._perturb_rng = None if perturb is None else np.random.default_rng([int(perturb), 0x5EED])
         mujoco.mj_resetData(self.model, self.data)
+        self._expert_cache = None
         tcp_pose = self.reset_task(self.np_random)
         if tcp_pose is None:
             self.arm.reset()
@@ -262,6 +264,17 @@ class TaskEnv(gym.Env, abc.ABC):
         """(26,) command that holds the current reference (position mode everywhere)."""
         cmd = self.arm.command
         return pack_command(np.concatenate([cmd.pos_ref, cmd.quat_ref]), gripper=self._gripper_command())
+
+    def planned_expert_command(self, plan: Any, regulator: Any) -> np.ndarray:
+        """(26,) the camera-only ``plan``'s pose at this step's time + ``regulator``'s (Σ, S, Ŵ) for it,
+        computed once per env step: calling ``expert_action()`` twice in one step must not advance the
+        regulator. The tasks' ``expert_action()`` is this call."""
+        from fp2_plugins.mujoco.regulation import measure
+
+        if self._expert_cache is None or self._expert_cache[0] != self._steps:
+            ref = plan.pose(self.episode_time_s)
+            self._expert_cache = (self._steps, regulator.act(measure(self), ref).pack(ref))
+        return self._expert_cache[1].copy()
 
     def _gripper_command(self) -> float:
         fingers = self.arm.idx.finger_ctrl

@@ -41,7 +41,6 @@ import mujoco
 import numpy as np
 
 from fp2_plugins.mujoco.arm import SceneConfig, pusher_tool, sliding_contact_xml, table_xml
-from fp2_plugins.mujoco.regulation import measure
 from fp2_plugins.mujoco.sim_robot import SimArmConfig
 from fp2_plugins.mujoco.task_env import SceneSpec, TaskEnv, TaskEnvConfig
 from fp2_plugins.mujoco.tasks.flip_box_expert import (
@@ -192,8 +191,6 @@ class FlipBoxEnv(TaskEnv):
         self._world: FlipVisibleWorld | None = None
         self._plan: FlipPlan | None = None
         self.expert: FlipRegulator | None = None
-        self._expert_step = -1
-        self._expert_cmd = np.zeros(26, dtype=np.float32)
         self.true_state: dict[str, Any] = {}  # the world as drawn, deviations included
         self._force_buf = np.zeros(6)
         self._true_tipping_rad = math.pi / 2
@@ -312,7 +309,6 @@ class FlipBoxEnv(TaskEnv):
         self._world = replace(world, start_pose=tuple(float(x) for x in pose))
         self._plan = FlipPlan(tc.expert, self._world)
         self.expert = self.make_regulator()
-        self._expert_step = -1
         self._reset_tracking()
         return pose
 
@@ -440,11 +436,7 @@ class FlipBoxEnv(TaskEnv):
         """The expert's (26,) command: the camera-only plan's pose + the regulator's (Σ, S, Ŵ); one
         regulator update per env step."""
         plan, regulator = self._require_reset()
-        if self._expert_step != self._steps:  # calling twice in one step must not advance the state machine
-            self._expert_step = self._steps
-            ref = plan.pose(self.episode_time_s)
-            self._expert_cmd = regulator.act(measure(self), ref).pack(ref)
-        return self._expert_cmd.copy()
+        return self.planned_expert_command(plan, regulator)
 
     def expert_phase(self) -> int:
         return 0 if self.expert is None else self.expert.phase

@@ -41,7 +41,6 @@ import numpy as np
 
 from fp2.control.frames import axis_angle_to_quat, mat_to_quat, quat_error, quat_mul, quat_to_mat
 from fp2_plugins.mujoco.arm import ToolGeom, ToolSpec
-from fp2_plugins.mujoco.regulation import measure
 from fp2_plugins.mujoco.sim_robot import IKError
 from fp2_plugins.mujoco.task_env import SceneSpec, TaskEnv, TaskEnvConfig
 from fp2_plugins.mujoco.tasks.insert_ev_charger_expert import PHASES, EVPlan, EVRegulator, EVVisibleWorld
@@ -345,8 +344,6 @@ class InsertEVChargerEnv(TaskEnv):
         self._world: EVVisibleWorld | None = None
         self._plan: EVPlan | None = None
         self._expert: EVRegulator | None = None
-        self._expert_step = -1
-        self._expert_cmd = np.zeros(26, dtype=np.float32)
         self._init_episode_state()
 
     # ------------------------------------------------------------------ scene and reset
@@ -434,7 +431,6 @@ class InsertEVChargerEnv(TaskEnv):
         )
         self._plan = EVPlan(c, self._world)
         self._expert = self.make_regulator()
-        self._expert_step = -1
         return pose
 
     def _reachable_start_quat(self, pos: np.ndarray, rot: np.ndarray, yaw_rad: float) -> np.ndarray:
@@ -566,11 +562,7 @@ class InsertEVChargerEnv(TaskEnv):
         regulator update per env step."""
         if self._expert is None or self._plan is None:
             raise RuntimeError("InsertEVChargerEnv.expert_action: call reset() first")
-        if self._expert_step != self._steps:  # calling twice in one step must not advance the state machine
-            self._expert_step = self._steps
-            ref = self._plan.pose(self.episode_time_s)
-            self._expert_cmd = self._expert.act(measure(self), ref).pack(ref)
-        return self._expert_cmd.copy()
+        return self.planned_expert_command(self._plan, self._expert)
 
     def expert_phase(self) -> int:
         return 0 if self._expert is None else self._expert.phase

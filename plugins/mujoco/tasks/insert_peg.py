@@ -36,7 +36,6 @@ import mujoco
 import numpy as np
 
 from fp2_plugins.mujoco.arm import ToolGeom, ToolSpec, table_xml
-from fp2_plugins.mujoco.regulation import measure
 from fp2_plugins.mujoco.sim_robot import SimArmConfig
 from fp2_plugins.mujoco.task_env import SceneSpec, TaskEnv, TaskEnvConfig
 from fp2_plugins.mujoco.tasks.insert_peg_expert import (
@@ -215,8 +214,6 @@ class InsertPegEnv(TaskEnv):
         self._world: PegVisibleWorld | None = None
         self._plan: PegPlan | None = None
         self._expert: PegRegulator | None = None
-        self._expert_step = -1
-        self._expert_cmd = np.zeros(26, dtype=np.float32)
         self._reset_tracking()
 
     # ------------------------------------------------------------------ scene and reset
@@ -286,7 +283,6 @@ class InsertPegEnv(TaskEnv):
         )
         self._plan = PegPlan(c.expert, self._world)
         self._expert = self.make_regulator()
-        self._expert_step = -1
         self._reset_tracking()
         return pose
 
@@ -411,11 +407,7 @@ class InsertPegEnv(TaskEnv):
         regulator update per env step."""
         if self._expert is None or self._plan is None:
             raise RuntimeError("InsertPegEnv.expert_action: call reset() first")
-        if self._expert_step != self._steps:  # calling twice in one step must not advance the state machine
-            self._expert_step = self._steps
-            ref = self._plan.pose(self.episode_time_s)
-            self._expert_cmd = self._expert.act(measure(self), ref).pack(ref)
-        return self._expert_cmd.copy()
+        return self.planned_expert_command(self._plan, self._expert)
 
     def expert_phase(self) -> int:
         return 0 if self._expert is None else self._expert.phase

@@ -34,7 +34,6 @@ import numpy as np
 
 from fp2.control.frames import mat_to_quat
 from fp2_plugins.mujoco.arm import ToolGeom, ToolSpec, sliding_contact_xml, table_xml
-from fp2_plugins.mujoco.regulation import measure
 from fp2_plugins.mujoco.task_env import SceneSpec, TaskEnv, TaskEnvConfig
 from fp2_plugins.mujoco.tasks.wipe_curve_expert import (
     PHASES,
@@ -301,8 +300,6 @@ class WipeCurveEnv(TaskEnv):
         )
         self._plan = WipePlan(c.expert, self._world)
         self._expert = self.make_regulator()
-        self._expert_cmd: np.ndarray | None = None
-        self._expert_step = -1
         return start_pose
 
     def _reset_progress(self) -> None:
@@ -403,11 +400,7 @@ class WipeCurveEnv(TaskEnv):
         regulator update per env step."""
         if self._expert is None or self._plan is None:
             raise RuntimeError("WipeCurveEnv.expert_action: call reset() first")
-        if self._expert_cmd is None or self._expert_step != self._steps:
-            ref = self._plan.pose(self.episode_time_s)
-            self._expert_cmd = self._expert.act(measure(self), ref).pack(ref)
-            self._expert_step = self._steps
-        return self._expert_cmd.copy()
+        return self.planned_expert_command(self._plan, self._expert)
 
     def expert_phase(self) -> int:
         return 0 if self._expert is None else self._expert.phase
