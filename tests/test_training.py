@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from dataclasses import replace
@@ -125,6 +126,16 @@ def test_stage1_changes_only_lora_weights_and_lowers_the_loss(
     assert any("lora_" in n for n, _ in tuned.module.named_parameters())
     batch = tuned.make_fake_batch(2, seed=3)
     assert not torch.equal(tuned.infer(batch).actions, base.infer(batch).actions)
+
+
+def test_stage0_and_stage1_report_held_out_chunk_errors(pretrained: Path, adapted: Path) -> None:
+    """The figures that say whether the foundation policy can reach the interaction (issue: competent toy)."""
+    stage0 = json.loads((pretrained / "fp2_train.json").read_text())["held_out"]
+    stage1 = json.loads((adapted / "fp2_adapted.json").read_text())
+    for report in (stage0, stage1["held_out"], stage1["held_out_before"]):
+        assert report["samples"] > 0
+        assert 0 <= report["step_1"]["pos_mm_median"] <= report["step_1"]["pos_mm_p90"]
+        assert math.isfinite(report["step_1"]["rot_deg_median"])
 
 
 def test_stage1_resume_continues_exactly(demos: Path, pretrained: Path, tmp_path: Path, monkeypatch) -> None:

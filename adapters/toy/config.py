@@ -1,4 +1,4 @@
-"""Configuration of the toy RFM: a small ViT-style VLA that learns the sim tasks on CPU."""
+"""Configuration of the toy RFM: a small VLA (conv keypoints or ViT patches) that learns sim tasks on CPU."""
 
 from __future__ import annotations
 
@@ -12,8 +12,18 @@ from fp2.config import ConfigError
 class ToyRFMConfig:
     """Shapes and rates of :class:`fp2_adapters.toy.model.ToyVLA`.
 
-    Images are ``(3, image_size, image_size)`` per camera, cut into ``(image_size / patch_size)²``
-    patch tokens. State and actions use :data:`fp2.backend.TCP_POSE_QUAT_GRIPPER` (8-D). The chunk has
+    Images are ``(3, image_size, image_size)`` per camera. ``image_encoder="keypoints"`` (the default)
+    encodes each with a conv stack of ``conv_channels`` into ``num_keypoints`` spatial-soft-argmax keypoint
+    tokens plus ``feature_grid²`` pooled appearance tokens (:mod:`fp2_adapters.toy.vision`);
+    ``"patches"`` cuts it into ``(image_size / patch_size)²`` ViT patch tokens learnt from scratch (the
+    original toy, kept for the comparison in docs/results.md). ``shift_px`` > 0 applies DrQ random-shift
+    augmentation to the cameras in ``shift_cameras`` during training.
+
+    State and actions use :data:`fp2.backend.TCP_POSE_QUAT_GRIPPER` (8-D). ``proprio_xy=False`` (the
+    default) hides the TCP's absolute x and y from the proprio token: actions are deltas from the current
+    pose, so the model needs no absolute position, and with a few dozen demos it otherwise memorises
+    "start xy → offset" per training world instead of reading the offset off the cameras (measured: 0 of
+    10 test worlds reached with it, see docs/results.md). The chunk has
     ``chunk_length`` (H_a) absolute TCP targets spaced ``action_period_s`` apart (the paper samples
     chunks at 15 Hz). ``wrench_token=True`` adds ``"observation.wrench"`` (B, 6) as one more input
     token: the force-aware RFM baseline (ForceVLA / TA-VLA style), not FP2's own method.
@@ -40,6 +50,13 @@ class ToyRFMConfig:
     dropout: float = 0.0
     pose_loss: Literal["mse", "l1"] = "mse"
     wrench_token: bool = False
+    image_encoder: Literal["keypoints", "patches"] = "keypoints"
+    conv_channels: int = 16
+    num_keypoints: int = 16
+    feature_grid: int = 4
+    shift_px: int = 0
+    shift_cameras: tuple[str, ...] = ("global",)
+    proprio_xy: bool = False
 
     def __post_init__(self) -> None:
         if not self.cameras:
@@ -51,6 +68,19 @@ class ToyRFMConfig:
                 f"ToyRFMConfig.image_size={self.image_size}: expected a multiple of "
                 f"patch_size={self.patch_size}"
             )
+        if self.image_encoder not in ("keypoints", "patches"):
+            raise ConfigError(
+                f"ToyRFMConfig.image_encoder: expected 'keypoints' or 'patches', got {self.image_encoder!r}"
+            )
+        if self.image_encoder == "keypoints" and self.image_size % 4 != 0:
+            raise ConfigError(
+                f"ToyRFMConfig.image_size={self.image_size}: the keypoint encoder needs a multiple of 4"
+            )
+        unknown = sorted(set(self.shift_cameras) - set(self.cameras))
+        if unknown:
+            raise ConfigError(f"ToyRFMConfig.shift_cameras: {unknown} not in cameras {list(self.cameras)}")
+        if self.shift_px < 0:
+            raise ConfigError(f"ToyRFMConfig.shift_px: expected >= 0, got {self.shift_px}")
         if self.patch_size % 2 != 0:
             raise ConfigError(f"ToyRFMConfig.patch_size={self.patch_size}: expected an even number")
         if self.d_model % self.num_heads != 0:
@@ -62,7 +92,8 @@ class ToyRFMConfig:
                 "ToyRFMConfig.state_dim/action_dim: the toy RFM uses TCP_POSE_QUAT_GRIPPER "
                 f"(x, y, z, qw, qx, qy, qz, gripper), i.e. 8; got {self.state_dim}/{self.action_dim}"
             )
-        counts = ("num_layers", "num_heads", "action_head_layers", "chunk_length", "max_instruction_tokens")
+        counts = ("num_layers", "num_heads", "action_head_layers", "chunk_length", "max_instruction_tokens",
+                  "conv_channels", "num_keypoints", "feature_grid")  # fmt: skip
         for name in counts:
             if getattr(self, name) < 1:
                 raise ConfigError(f"ToyRFMConfig.{name}: expected >= 1, got {getattr(self, name)}")
@@ -77,6 +108,9 @@ class ToyRFMConfig:
 
     @property
     def patches_per_camera(self) -> int:
+        """Vision tokens per camera: keypoints + pooled grid, or ViT patches."""
+        if self.image_encoder == "keypoints":
+            return self.num_keypoints + self.feature_grid**2
         return (self.image_size // self.patch_size) ** 2
 
     @property
@@ -99,6 +133,9 @@ def tiny_config(**overrides: object) -> ToyRFMConfig:
         "chunk_length": 4,
         "vocab_size": 256,
         "max_instruction_tokens": 8,
+        "conv_channels": 8,
+        "num_keypoints": 4,
+        "feature_grid": 2,
     }
     base.update(overrides)
     return ToyRFMConfig(**base)  # type: ignore[arg-type]

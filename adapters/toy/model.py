@@ -1,6 +1,7 @@
 """ToyVLA: a small vision-language-action transformer with an action-query head.
 
-Inputs become one token sequence (patch tokens of every camera, a proprio token, an optional wrench
+Inputs become one token sequence (vision tokens of every camera — conv keypoints or ViT patches, see
+:mod:`fp2_adapters.toy.vision` — a proprio token, an optional wrench
 token, instruction tokens), a pre-norm Transformer encoder turns it into the contextual tokens
 ``(B, S, D)`` FP2 compresses, and ``H_a`` learned action queries cross-attend to those tokens to give
 the action-expert latent ``(B, H_a, D)`` and the chunk. Every attention/MLP linear has a stable
@@ -18,6 +19,7 @@ from torch import nn
 
 from fp2_adapters.toy.config import ToyRFMConfig
 from fp2_adapters.toy.pose_delta import POSE_DELTA_DIM, delta_to_pose, pose_to_delta
+from fp2_adapters.toy.vision import KeypointEncoder, PatchEmbed, random_shift, sincos_grid
 
 WRENCH_DIM = 6
 # Normaliser defaults before data statistics are set: ~2 cm / ~0.1 rad per chunk step, 10 N / 1 N·m.
@@ -98,34 +100,6 @@ class ActionBlock(nn.Module):
         return q + self.mlp(self.norm_mlp(q))
 
 
-class PatchEmbed(nn.Module):
-    """Two strided convs (patch/2 then 2): ``(B, 3, H, W)`` in [0, 1] → ``(B, (H/p)·(W/p), D)`` tokens."""
-
-    def __init__(self, patch_size: int, dim: int) -> None:
-        super().__init__()
-        half = patch_size // 2
-        self.stem = nn.Conv2d(3, dim // 2, kernel_size=half, stride=half)
-        self.proj = nn.Conv2d(dim // 2, dim, kernel_size=2, stride=2)
-
-    def forward(self, images: torch.Tensor) -> torch.Tensor:
-        x = self.proj(F.gelu(self.stem(images * 2.0 - 1.0)))
-        return x.flatten(2).transpose(1, 2)
-
-
-def _sincos_grid(side: int, dim: int) -> torch.Tensor:
-    """``(side², dim)`` 2-D sine-cosine position code (half the channels for rows, half for columns)."""
-    quarter = dim // 4
-    freq = 1.0 / (100.0 ** (torch.arange(quarter, dtype=torch.float32) / max(quarter, 1)))
-    coords = torch.arange(side, dtype=torch.float32)
-    rows, cols = torch.meshgrid(coords, coords, indexing="ij")
-    parts = []
-    for c in (rows.flatten(), cols.flatten()):
-        angle = c[:, None] * freq[None, :]
-        parts += [angle.sin(), angle.cos()]
-    code = torch.cat(parts, dim=1)
-    return F.pad(code, (0, dim - code.shape[1]))
-
-
 @dataclass(frozen=True)
 class ToyVLAOutput:
     """One forward pass.
@@ -156,8 +130,12 @@ class ToyVLA(nn.Module):
         self.config = config
         d, c = config.d_model, config
         hidden = round(d * c.mlp_ratio)
-        self.patch_embed = PatchEmbed(c.patch_size, d)
-        self.patch_pos = nn.Parameter(torch.zeros(c.patches_per_camera, d))
+        if c.image_encoder == "keypoints":
+            self.vision: nn.Module = KeypointEncoder(d, c.conv_channels, c.num_keypoints, c.feature_grid)
+            self.patch_pos = None
+        else:
+            self.vision = PatchEmbed(c.patch_size, d)
+            self.patch_pos = nn.Parameter(torch.zeros(c.patches_per_camera, d))
         self.camera_embed = nn.Parameter(torch.zeros(len(c.cameras), d))
         self.state_embed = nn.Linear(c.state_dim, d)
         self.wrench_embed = nn.Linear(WRENCH_DIM, d) if c.wrench_token else None
@@ -196,9 +174,10 @@ class ToyVLA(nn.Module):
             nn.init.normal_(p, std=0.02)
         # Learned, but started from a 2-D sin-cos grid: where a patch is must be legible from step 0 for the
         # action queries to localise objects on small data.
-        side = self.config.image_size // self.config.patch_size
-        with torch.no_grad():
-            self.patch_pos.copy_(_sincos_grid(side, self.config.d_model))
+        if self.patch_pos is not None:
+            side = self.config.image_size // self.config.patch_size
+            with torch.no_grad():
+                self.patch_pos.copy_(sincos_grid(side, self.config.d_model))
 
     # --- normalisation ------------------------------------------------------------------------
     def stats(self) -> dict[str, torch.Tensor]:
@@ -226,6 +205,14 @@ class ToyVLA(nn.Module):
                 raise ValueError(f"ToyVLA.set_normalization: {name} must be > 0 everywhere")
             own[name].copy_(value)
 
+    def _augment(self, images: torch.Tensor) -> torch.Tensor:
+        """Random shift (training only) of ``shift_cameras``; ``images (B, N_cam, 3, H, W)``."""
+        out = list(images.unbind(1))
+        for i, cam in enumerate(self.config.cameras):
+            if cam in self.config.shift_cameras:
+                out[i] = random_shift(out[i], self.config.shift_px)
+        return torch.stack(out, dim=1)
+
     # --- forward ------------------------------------------------------------------------------
     def encode_target(self, state: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Absolute ``action (B, H_a, 8)`` → normalised deltas ``(B, H_a, 6)`` and gripper ``(B, H_a)``."""
@@ -244,9 +231,16 @@ class ToyVLA(nn.Module):
         instruction_mask (B, L)``, ``wrench (B, 6)`` (N, N·m; only with ``wrench_token``)."""
         self.num_forward_calls += 1
         b, n_cam = images.shape[:2]
-        patches = self.patch_embed(images.flatten(0, 1)).view(b, n_cam, -1, self.config.d_model)
-        patches = (patches + self.patch_pos + self.camera_embed[:, None, :]).flatten(1, 2)
-        parts = [patches, self.state_embed((state - self.state_mean) / self.state_std)[:, None]]
+        if self.training and self.config.shift_px > 0:
+            images = self._augment(images)
+        patches = self.vision(images.flatten(0, 1)).view(b, n_cam, -1, self.config.d_model)
+        if self.patch_pos is not None:
+            patches = patches + self.patch_pos
+        patches = (patches + self.camera_embed[:, None, :]).flatten(1, 2)
+        proprio = (state - self.state_mean) / self.state_std
+        if not self.config.proprio_xy:
+            proprio = torch.cat((torch.zeros_like(proprio[:, :2]), proprio[:, 2:]), dim=1)
+        parts = [patches, self.state_embed(proprio)[:, None]]
         if self.wrench_embed is not None:
             if wrench is None:
                 raise ValueError("ToyVLA: wrench_token=True needs a wrench (B, 6)")

@@ -58,9 +58,8 @@ def register(app: typer.Typer) -> None:
         with command_output(out, "fp2 pipeline", overwrite=overwrite):
             from fp2.evaluation.pipeline import PipelineConfig, run_pipeline
 
-            cfg = PipelineConfig.quick(task) if quick else PipelineConfig(task)
             kw = {"backend": backend, "workers": workers} | ({"eval_trials": trials} if trials else {})
-            cfg = replace(cfg, **kw)
+            cfg = PipelineConfig.quick(task, **kw) if quick else replace(PipelineConfig(task), **kw)
             report = run_pipeline(cfg, out, log=lambda m: typer.echo(m, err=True))
         keys = ("task", "foundation", "fp2")
         typer.echo(json.dumps({k: report[k] for k in keys}) if as_json else json.dumps(report, indent=2))

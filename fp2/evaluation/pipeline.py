@@ -2,6 +2,9 @@
 
 Each stage writes into ``<out>/`` and is skipped when its output already exists, so an interrupted
 pipeline continues where it stopped (the training stages also resume mid-stage).
+
+The full pipeline pre-trains the toy from scratch (stage 0, multi-task); ``--quick`` starts at stage 1 from
+the shipped toy foundation (:mod:`fp2_adapters.toy.foundation`), as a π0.5 user starts from base weights.
 """
 
 from __future__ import annotations
@@ -17,8 +20,9 @@ from fp2.training.force_policy_stage import ForcePolicyStageConfig, train_force_
 from fp2.training.loop import TrainConfig
 from fp2.training.rfm_stages import AdaptConfig, adapt_backend, pretrain_toy
 
-# A toy RFM small enough to pre-train on two CPU cores in minutes, big enough to learn the motions.
-PIPELINE_TOY = {"image_size": 64, "patch_size": 8, "d_model": 64, "num_layers": 2, "num_heads": 4}
+# A toy RFM small enough to pre-train on two CPU cores, big enough to learn the motions: the shipped
+# foundation's config (scripts/make_toy_foundation.sh); the vision is the default conv-keypoint encoder.
+PIPELINE_TOY = {"image_size": 64, "d_model": 64, "num_layers": 2, "num_heads": 4}
 
 
 @dataclass(frozen=True)
@@ -36,11 +40,17 @@ class PipelineConfig:
     eval_seed: int = 100_000  # test worlds: seeds eval_seed + i, never used for demos
     workers: int = 2
     policy_variant: str = "fp2"
+    base: str | None = None  # a stage-0 checkpoint to adapt; None: the toy is pre-trained here (stage 0)
 
     @classmethod
     def quick(cls, task: str, **kw: Any) -> PipelineConfig:
+        """20 demos, short stages, 20 trials; the toy starts from the shipped foundation."""
         base = cls(task, demo_episodes=20, other_task_episodes=0, pretrain_steps=400, adapt_steps=250,
-                   compressor_steps=300, policy_steps=800, eval_trials=10)  # fmt: skip
+                   compressor_steps=300, policy_steps=800, eval_trials=20)  # fmt: skip
+        if kw.get("backend", "toy") == "toy" and "base" not in kw:
+            from fp2_adapters.toy.foundation import foundation_dir
+
+            kw["base"] = str(foundation_dir())
         return replace(base, **kw)
 
 
@@ -75,8 +85,10 @@ def run_pipeline(config: PipelineConfig, out: str | Path, *, log: Any = print) -
     }
     (out / RUN_FILE).write_text(json.dumps(run, indent=2) + "\n")
     task_demos = [out / demos[config.task]]
-    base = None
-    if config.backend == "toy":
+    base: Path | None = None
+    if config.base is not None:
+        base = Path(config.base)
+    elif config.backend == "toy":
         if not _done(out / "s0_pretrain", "model.safetensors"):
             log("[pipeline] stage 0: pretrain toy RFM")
             cfg = TrainConfig(steps=config.pretrain_steps, batch_size=32, lr=1e-3, warmup_steps=50)

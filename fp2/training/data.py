@@ -50,17 +50,30 @@ def load_dataset(
     if with_images:
         for cam in cameras:
             key = f"observation.images.{cam}"
-            column = ds.hf_dataset.select_columns([key])
-            frames = []
-            for start in range(0, len(column), 512):
-                block = column[start : start + 512][key]
-                frames.append(torch.stack([(img * 255).round().to(torch.uint8) for img in block]))
-            images[cam] = torch.cat(frames)
+            images[cam] = _camera_frames(ds, key)
     offsets, total = [], 0
     for ep in episodes:
         offsets.append(total)
         total += ep.length
     return LoadedDataset(Path(root), episodes, images, offsets, float(ds.fps))
+
+
+def _camera_frames(ds: Any, key: str) -> torch.Tensor:
+    """Every frame of camera ``key`` as ``(N, 3, H, W)`` uint8. PNG-backed images are decoded straight to
+    uint8 (no float round trip: ~1.7× faster); video-backed ones go through lerobot's decoder."""
+    if ds.meta.features[key].get("dtype") == "image":
+        column = ds.hf_dataset.with_format(None).select_columns([key])
+        blocks = []
+        for start in range(0, len(column), 512):
+            pixels = np.stack([np.asarray(img.convert("RGB")) for img in column[start : start + 512][key]])
+            blocks.append(torch.from_numpy(pixels).permute(0, 3, 1, 2))
+        return torch.cat(blocks).contiguous()
+    column = ds.hf_dataset.select_columns([key])
+    frames = []
+    for start in range(0, len(column), 512):
+        block = column[start : start + 512][key]
+        frames.append(torch.stack([(img * 255).round().to(torch.uint8) for img in block]))
+    return torch.cat(frames)
 
 
 def interpolate_actions(
@@ -138,6 +151,31 @@ class ChunkDataset(torch.utils.data.Dataset):
             imgs = ds.images[cam][[ds.frame_offset[e] + f for f in frames]].float() / 255.0
             sample[f"observation.images.{cam}"] = imgs if self.clip_offsets_s is not None else imgs[0]
         return sample
+
+
+def oversample_moving_frames(
+    data: ChunkDataset, *, scale_m: float = 0.01, max_repeat: int = 4
+) -> ChunkDataset:
+    """Repeat frames whose chunk moves: ``1 + min(max_repeat − 1, ⌊|Δp| / scale_m⌋)`` copies of each frame,
+    with ``Δp`` the demonstrated TCP displacement (m) from the frame's state to its chunk's last target.
+
+    Demos spend most frames holding or creeping (settling, pressing, descending), so uniform sampling lets
+    those dominate the loss while the few approach frames — the ones that must be read off the cameras
+    (where is the hole from here?) — are seen too rarely to be learnt in a CPU-sized budget (measured in
+    docs/results.md). In place; returns ``data``."""
+    if max_repeat < 1 or scale_m <= 0:
+        raise ValueError(f"oversample_moving_frames: expected max_repeat >= 1 and scale_m > 0, got "
+                         f"{max_repeat}, {scale_m}")  # fmt: skip
+    horizon_s = (data.chunk_length - 1) * data.action_period_s
+    index: list[tuple[int, int, int]] = []
+    for d, e, t in data.index:
+        ds = data.datasets[d]
+        ep = ds.episodes[e]
+        end, _ = interpolate_actions(ep["action"], np.array([t / ds.fps + horizon_s]), ds.fps)
+        moved = float(np.linalg.norm(end[0, :3] - ep["observation.state"][t][:3]))
+        index += [(d, e, t)] * (1 + min(max_repeat - 1, int(moved / scale_m)))
+    data.index = index
+    return data
 
 
 def split_episodes(

@@ -21,8 +21,9 @@ from fp2.backend import RFMBackend
 from fp2.checkpoint import CheckpointError, atomic_directory, read_json_object
 from fp2.fingerprint import datasets_fingerprints, tree_fingerprint
 from fp2.plugins import get_plugin_manager
-from fp2.training.data import ChunkDataset, collate, load_dataset
+from fp2.training.data import ChunkDataset, collate, load_dataset, oversample_moving_frames, split_episodes
 from fp2.training.loop import TrainConfig, TrainResult, train
+from fp2.training.rfm_diagnostics import chunk_errors, format_chunk_errors
 
 ADAPTED_FILE = "fp2_adapted.json"
 ADAPTED_TYPE = "fp2.adapted_backend"
@@ -34,18 +35,38 @@ class AdaptConfig:
     lora_alpha: float = 32.0
     lora_dropout: float = 0.0
     full: bool = False  # full fine-tuning instead of LoRA
+    held_out_fraction: float = 0.1  # demo episodes kept out of training for the chunk-error report
     train: TrainConfig = TrainConfig(steps=600, batch_size=32, lr=1e-3)  # noqa: RUF009 (frozen, immutable)
 
 
-def _chunk_dataset(backend: RFMBackend, roots: Sequence[str | os.PathLike[str]]) -> ChunkDataset:
+def _chunk_datasets(
+    backend: RFMBackend, roots: Sequence[str | os.PathLike[str]], held_out_fraction: float, seed: int
+) -> tuple[ChunkDataset, ChunkDataset]:
+    """(train, held-out) frames of ``roots``, split by whole episodes (none held out for 1-episode sets);
+    the training part oversamples moving frames (:func:`fp2.training.data.oversample_moving_frames`)."""
     datasets = [load_dataset(r, backend.camera_names) for r in roots]
-    return ChunkDataset(
-        datasets,
-        cameras=backend.camera_names,
-        chunk_length=backend.chunk_length,
-        action_period_s=backend.action_period_s,
-        clip_offsets_s=backend.training_clip_offsets_s,
-    )
+    train_eps, held_eps = split_episodes([len(d.episodes) for d in datasets], held_out_fraction, seed)
+    if held_out_fraction <= 0:
+        train_eps, held_eps = train_eps + held_eps, []
+
+    def frames(episodes: list[tuple[int, int]]) -> ChunkDataset:
+        return ChunkDataset(
+            datasets,
+            cameras=backend.camera_names,
+            chunk_length=backend.chunk_length,
+            action_period_s=backend.action_period_s,
+            clip_offsets_s=backend.training_clip_offsets_s,
+            episodes=sorted(episodes),
+        )
+
+    return oversample_moving_frames(frames(train_eps)), frames(held_eps)
+
+
+def _held_out_report(backend: RFMBackend, held: ChunkDataset, log: Any) -> dict[str, Any]:
+    report = chunk_errors(backend, held)
+    if report.get("samples"):
+        log(f"[{backend.name}] {format_chunk_errors(report)}")
+    return report
 
 
 def _fit_normalization(backend: Any, data: ChunkDataset, max_samples: int = 4096, seed: int = 0) -> None:
@@ -77,12 +98,17 @@ def pretrain_toy(
     config: TrainConfig = TrainConfig(steps=2000, batch_size=32, lr=1e-3, warmup_steps=100),
     toy_overrides: dict[str, Any] | None = None,
     show_progress: bool = True,
+    held_out_fraction: float = 0.1,
+    log: Any = print,
 ) -> TrainResult:
-    """Stage 0: train the toy RFM from scratch on demos of several tasks (stands in for pre-training)."""
+    """Stage 0: train the toy RFM from scratch on demos of several tasks (stands in for pre-training).
+
+    ``held_out_fraction`` of each dataset's episodes is kept out of training; the held-out chunk errors
+    (:func:`fp2.training.rfm_diagnostics.chunk_errors`) go to ``fp2_train.json``."""
     from fp2_adapters.toy.backend import ToyBackend
 
     backend = ToyBackend.create(seed=config.seed, **(toy_overrides or {}))
-    data = _chunk_dataset(backend, datasets)
+    data, held = _chunk_datasets(backend, datasets, held_out_fraction, config.seed)
     _fit_normalization(backend, data, seed=config.seed)
     key = {"stage": "pretrain", "toy": toy_overrides or {}, "datasets": datasets_fingerprints(datasets)}
     result = train(
@@ -95,10 +121,11 @@ def pretrain_toy(
         show_progress=show_progress,
         resume_key=key,
     )
+    held_out = _held_out_report(backend, held, log)
     backend.save(out)  # replaces the directory (and its resume state) atomically
     _write_summary(
         Path(out) / "fp2_train.json",
-        {"stage": "pretrain", "result": _summary(result), "datasets": _paths(datasets)},
+        {"stage": "pretrain", "result": _summary(result), "datasets": _paths(datasets), "held_out": held_out},
     )
     return result
 
@@ -112,16 +139,21 @@ def adapt_backend(
     config: AdaptConfig = AdaptConfig(),
     tiny: bool = False,
     show_progress: bool = True,
+    log: Any = print,
 ) -> TrainResult:
-    """Stage 1: task-adapt ``backend_name`` (loaded from the local ``base``) with LoRA or full fine-tuning."""
+    """Stage 1: task-adapt ``backend_name`` (loaded from the local ``base``) with LoRA or full fine-tuning.
+
+    ``config.held_out_fraction`` of the demo episodes is kept out; ``fp2_adapted.json`` records the held-out
+    chunk errors before and after adaptation (``held_out_before`` / ``held_out``)."""
     spec = get_plugin_manager().backend(backend_name)
     torch.manual_seed(config.train.seed)
     backend = spec.factory(checkpoint=None if base is None else str(base), tiny=tiny)
     if not getattr(backend, "trainable", True):  # e.g. the privileged oracle: nothing to adapt
         return _save_untrained(backend_name, backend, datasets, out)
-    data = _chunk_dataset(backend, datasets)
+    data, held = _chunk_datasets(backend, datasets, config.held_out_fraction, config.train.seed)
     if base is None:
         _fit_normalization(backend, data, seed=config.train.seed)
+    held_before = chunk_errors(backend, held) if base is not None else None
     if config.full:
         for p in backend.module.parameters():
             p.requires_grad_(True)
@@ -145,6 +177,7 @@ def adapt_backend(
         show_progress=show_progress,
         resume_key=key,
     )
+    held_out = _held_out_report(backend, held, log)
     target = Path(out)
     with atomic_directory(target) as tmp:
         base_ref: str | None = str(Path(base).resolve()) if base is not None else None
@@ -163,6 +196,8 @@ def adapt_backend(
             "lora_rank": None if config.full else config.lora_rank,
             "datasets": _paths(datasets),
             "result": _summary(result),
+            "held_out_before": held_before,
+            "held_out": held_out,
         }
         _write_summary(tmp / ADAPTED_FILE, header)
     return result
