@@ -114,9 +114,15 @@ def load_episode_arrays(root_or_dataset: Any, keys: tuple[str, ...] | None = Non
             f"such column (they have {sorted(stored)})"
         )
     table = ds.hf_dataset.with_format("numpy")
-    episode_index = np.asarray(table["episode_index"])
-    task_index = np.asarray(table["task_index"])
-    columns = {k: np.stack(table[k]).astype(np.float32) for k in keys}
+
+    def column(key: str) -> np.ndarray:
+        # One batch read per column: iterating `table[key]` row by row is ~250× slower (12 s per 10k rows).
+        values = table.select_columns([key])[:][key]
+        return np.stack(values) if values.dtype == object else np.asarray(values)
+
+    episode_index = column("episode_index").reshape(-1)
+    task_index = column("task_index").reshape(-1)
+    columns = {k: column(k).astype(np.float32) for k in keys}
     tasks = ds.meta.tasks
     task_names = {int(i): str(name) for name, i in zip(tasks.index, tasks["task_index"], strict=True)}
     out = []
