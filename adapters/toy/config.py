@@ -21,9 +21,9 @@ class ToyRFMConfig:
 
     State and actions use :data:`fp2.backend.TCP_POSE_QUAT_GRIPPER` (8-D). ``proprio_xy=False`` (the
     default) hides the TCP's absolute x and y from the proprio token: actions are deltas from the current
-    pose, so the model needs no absolute position, and with a few dozen demos it otherwise memorises
-    "start xy → offset" per training world instead of reading the offset off the cameras (measured: 0 of
-    10 test worlds reached with it, see docs/results.md). The chunk has
+    pose, so the model needs no absolute position, and with a few dozen demos "start xy → offset" can be
+    memorised per training world instead of read off the cameras (a guard; alone it did not change the
+    closed-loop result, see docs/results.md). The chunk has
     ``chunk_length`` (H_a) absolute TCP targets spaced ``action_period_s`` apart (the paper samples
     chunks at 15 Hz). ``wrench_token=True`` adds ``"observation.wrench"`` (B, 6) as one more input
     token: the force-aware RFM baseline (ForceVLA / TA-VLA style), not FP2's own method.
