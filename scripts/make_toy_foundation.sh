@@ -2,14 +2,14 @@
 # Re-create the shipped toy foundation (adapters/toy/foundation) from scratch: expert demos of the four sim
 # tasks with fixed seeds (never the pipeline's demo seeds 0…, never the test worlds 100000…), then stage 0
 # (`fp2 pretrain`). Prints the new weights' sha256 for FOUNDATION_SHA256 in adapters/toy/foundation.py.
-# About 1 h on 2 CPU cores (demos ~35 min, training ~25 min). Work files go to $FP2_FOUNDATION_WORK.
+# About 1 h on 2 CPU cores (demos ~35 min, training ~20 min). Work files go to $FP2_FOUNDATION_WORK.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 bash scripts/bootstrap.sh
 export MUJOCO_GL="${MUJOCO_GL:-egl}" OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
 WORK="${FP2_FOUNDATION_WORK:-runs/toy_foundation}"
-STEPS="${FP2_FOUNDATION_STEPS:-3000}"
+STEPS="${FP2_FOUNDATION_STEPS:-4000}"
 
 demos() {  # task episodes first_seed
   [ -f "$WORK/demos/$1/meta/info.json" ] || .venv/bin/fp2 demos --task "$1" --episodes "$2" --seed "$3" --out "$WORK/demos/$1"

@@ -154,7 +154,7 @@ class ChunkDataset(torch.utils.data.Dataset):
 
 
 def oversample_moving_frames(
-    data: ChunkDataset, *, scale_m: float = 0.01, max_repeat: int = 4
+    data: ChunkDataset, *, scale_m: float = 0.004, max_repeat: int = 8
 ) -> ChunkDataset:
     """Repeat frames whose chunk moves: ``1 + min(max_repeat − 1, ⌊|Δp| / scale_m⌋)`` copies of each frame,
     with ``Δp`` the demonstrated TCP displacement (m) from the frame's state to its chunk's last target.
