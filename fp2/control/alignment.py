@@ -35,7 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fp2.control.quat import quat_angle_distance, quat_normalize, quat_slerp
+from fp2.control import retime_kernels
+from fp2.control.quat import quat_normalize
 
 
 @dataclass(frozen=True)
@@ -127,32 +128,19 @@ def resample_poses(poses: np.ndarray, period_s: float, new_period_s: float, max_
     i0 = np.clip(np.floor(u).astype(np.int64), 0, k - 2)
     f = np.clip(u - i0, 0.0, 1.0)
     pos = poses[i0, :3] * (1.0 - f)[:, None] + poses[i0 + 1, :3] * f[:, None]
-    quat = quat_slerp(poses[i0, 3:7], poses[i0 + 1, 3:7], f)
+    quat = retime_kernels.slerp_rows(poses[i0, 3:7], poses[i0 + 1, 3:7], f)
     return np.concatenate([pos, quat], axis=1)
-
-
-def _velocity(pos: np.ndarray, period_s: float) -> np.ndarray:
-    if len(pos) < 2:
-        return np.zeros_like(pos)
-    return np.gradient(pos, period_s, axis=0)
 
 
 def dtw_open_end(cost: np.ndarray) -> np.ndarray:
     """Accumulated DTW cost ``D[K−1, :]`` for a ``(K, M)`` pair-cost matrix; row 0 may start at any column.
 
-    Steps (1, 1), (1, 0), (0, 1), each adding the cost of the cell entered. Each row is one vectorised
-    pass: with ``m_j = c_ij + min(D[i−1, j−1], D[i−1, j])`` and row prefix sums ``P``, the horizontal
-    recursion ``D_ij = min(m_j, D_i,j−1 + c_ij)`` is ``P_j + cummin(m − P)_j``.
+    Steps (1, 1), (1, 0), (0, 1), each adding the cost of the cell entered. Each row is one pass: with
+    ``m_j = c_ij + min(D[i−1, j−1], D[i−1, j])`` and row prefix sums ``P``, the horizontal recursion
+    ``D_ij = min(m_j, D_i,j−1 + c_ij)`` is ``P_j + cummin(m − P)_j`` (a compiled loop,
+    :func:`fp2.control.retime_kernels.dtw_open_end`).
     """
-    k = cost.shape[0]
-    row = cost[0].copy()
-    for i in range(1, k):
-        c = cost[i]
-        prev_diag = np.concatenate([[np.inf], row[:-1]])
-        mj = c + np.minimum(row, prev_diag)
-        p = np.cumsum(c)
-        row = p + np.minimum.accumulate(mj - p)
-    return row
+    return retime_kernels.dtw_open_end(cost)
 
 
 def align_chunk(
@@ -193,15 +181,11 @@ def align_chunk(
     win = chunk[: cfg.chunk_window, :7].copy()
     win[:, 3:7] = quat_normalize(win[:, 3:7])
 
-    # Pair costs (K, M): broadcast history rows against chunk columns.
-    dp = hist[:, None, :3] - win[None, :, :3]
-    cost = np.sqrt(np.einsum("kmi,kmi->km", dp, dp))
-    if cfg.rot_weight > 0:
-        cost += cfg.rot_weight * quat_angle_distance(hist[:, None, 3:7], win[None, :, 3:7])
-    if cfg.vel_weight > 0 and len(hist) > 1 and len(win) > 1:
-        dv = _velocity(hist[:, :3], chunk_period_s)[:, None, :] - _velocity(win[:, :3], chunk_period_s)[None]
-        cost += cfg.vel_weight * np.sqrt(np.einsum("kmi,kmi->km", dv, dv))
-
+    # Pair costs (history rows × chunk columns), then the DTW over them.
+    use_vel = cfg.vel_weight > 0 and len(hist) > 1 and len(win) > 1
+    cost = retime_kernels.pair_costs(
+        hist, win, chunk_period_s, cfg.rot_weight, cfg.vel_weight if use_vel else 0.0
+    )
     end_costs = dtw_open_end(cost)
     matched = int(np.argmin(end_costs))
     elapsed = inference_latency_s / chunk_period_s

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fp2.control.quat import quat_slerp
+from fp2.control.retime_kernels import slerp_rows
 from fp2.control.spline import QuinticTrajectory
 
 
@@ -57,7 +57,7 @@ def blend_onto_committed(
     old = committed.poses(committed_clock_s + tau)
     out = w.copy()
     out[:, :3] = (1.0 - alpha)[:, None] * old[:, :3] + alpha[:, None] * w[:, :3]
-    out[:, 3:7] = quat_slerp(old[:, 3:], w[:, 3:7], alpha)
+    out[:, 3:7] = slerp_rows(old[:, 3:], w[:, 3:7], alpha)
     return out
 
 

@@ -33,16 +33,8 @@ import numpy as np
 from scipy.interpolate import BSpline, make_interp_spline
 
 from fp2.control.frames import quat_to_mat
-from fp2.control.quat import (
-    quat_align_hemisphere,
-    quat_conjugate,
-    quat_exp,
-    quat_log,
-    quat_multiply,
-    quat_normalize,
-    rotvec_rates_to_angular,
-    rotvec_unwrap,
-)
+from fp2.control.quat import quat_align_hemisphere, quat_normalize
+from fp2.control.retime_kernels import pose_rates, relative_rotvecs
 from fp2.control.spline_fit import fit_quintic
 
 EndCondition = Literal["natural", "extrapolate", "stop"]
@@ -203,7 +195,7 @@ class QuinticTrajectory:
         self.duration_s = float(t[-1])
         self.q_ref = q[0].copy()
         self.r_ref = quat_to_mat(self.q_ref)  # (3, 3) reference → base
-        rot = rotvec_unwrap(quat_log(quat_multiply(quat_conjugate(self.q_ref), q)))
+        rot = relative_rotvecs(self.q_ref, q)  # log(q_ref⁻¹ ⊗ q), unwrapped
         y = np.concatenate([p, rot], axis=1)  # (N, 6): position and relative rotation vector
         self._gripper = None if gripper is None else np.asarray(gripper, dtype=np.float64).reshape(n)
         self._end_pos = p[-1].copy()
@@ -231,9 +223,9 @@ class QuinticTrajectory:
         if fit_tolerance_m > 0 and n - 1 >= MIN_FIT_WAYPOINTS:
             tols = (fit_tolerance_m, fit_tolerance_rad, fit_smoothing_s)
             self._spline = self._fit(t, y, start is not None, left, right, tols)
-            end = self._spline(self.duration_s)
-            self._end_pos = end[:3].copy()
-            self._end_quat = quat_multiply(self.q_ref, quat_exp(end[3:]))
+            end = self._spline(np.array([self.duration_s]))
+            self._end_pos = end[0, :3].copy()
+            self._end_quat = pose_rates(self.q_ref, self.r_ref, end, None, None)[0][0]
         else:
             self._spline = make_interp_spline(t, y, k=5, bc_type=(left, right))
 
@@ -278,11 +270,7 @@ class QuinticTrajectory:
         if past.any():  # holding the end pose: no motion
             dy[past] = 0.0
             ddy[past] = 0.0
-        r, dr, ddr = y[:, 3:], dy[:, 3:], ddy[:, 3:]
-        quat = quat_multiply(self.q_ref, quat_exp(r))
-        omega, alpha = rotvec_rates_to_angular(r, dr, ddr)
-        ang_vel = omega @ self.r_ref.T
-        ang_acc = alpha @ self.r_ref.T
+        quat, ang_vel, ang_acc = pose_rates(self.q_ref, self.r_ref, y, dy, ddy)
         return TrajectoryGrid(t_in, y[:, :3], quat, dy[:, :3], ang_vel, ddy[:, :3], ang_acc, grip)
 
     def poses(self, t_s: np.ndarray) -> np.ndarray:
@@ -291,7 +279,7 @@ class QuinticTrajectory:
         if self._spline is None:
             return np.tile(np.concatenate([self._end_pos, self._end_quat]), (len(tc), 1))
         y = self._spline(tc)
-        return np.concatenate([y[:, :3], quat_multiply(self.q_ref, quat_exp(y[:, 3:]))], axis=1)
+        return np.concatenate([y[:, :3], pose_rates(self.q_ref, self.r_ref, y, None, None)[0]], axis=1)
 
     def sample(self, t_s: float) -> TrajectorySample:
         """``(pos (3,), quat (4,), vel (3,), ang_vel (3,), acc (3,))`` at time ``t_s`` (s since the start)."""

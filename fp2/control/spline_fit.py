@@ -15,8 +15,9 @@ averaged out, and the deviation never exceeds the tolerance. μ is also capped a
 time scale τ = ``smoothing_s`` (i.e. a weight τ⁶ on ∫‖d³y/dt³‖² dt against one squared residual per
 knot spacing), so the fit never flattens motion slower than τ.
 
-The normal equations are banded (bandwidth 5): the search solves a grid of μ (half decades) at once as
-one block-diagonal banded Cholesky system.
+The normal equations are banded (bandwidth 5): the search runs over a grid of μ (half decades) from the
+largest down, one banded Cholesky per weight, until the residual is within the allowance (a compiled
+loop, :func:`fp2.control.retime_kernels.fit_mu_search`).
 """
 
 from __future__ import annotations
@@ -26,8 +27,9 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-import scipy.linalg
 from scipy.interpolate import BSpline
+
+from fp2.control.retime_kernels import bspline_basis, fit_quintic_coefficients, median_abs_third_difference
 
 _K = 5
 _GAUSS_U, _GAUSS_W = np.polynomial.legendre.leggauss(3)  # exact for the degree-4 integrand (B''')²
@@ -46,15 +48,7 @@ def noise_sigma(y: np.ndarray) -> np.ndarray:
     """
     if len(y) < 4:
         return np.zeros(y.shape[1])
-    return np.median(np.abs(np.diff(y, 3, axis=0)), axis=0) / (0.6745 * math.sqrt(20.0))
-
-
-def _upper_bands(m: np.ndarray, u: int) -> np.ndarray:
-    """``(u + 1, n)`` upper band storage of a symmetric matrix with bandwidth ``u`` (for solveh_banded)."""
-    ab = np.zeros((u + 1, len(m)))
-    for d in range(u + 1):
-        ab[u - d, d:] = np.diagonal(m, d)
-    return ab
+    return median_abs_third_difference(y) / (0.6745 * math.sqrt(20.0))
 
 
 @functools.lru_cache(maxsize=64)
@@ -105,47 +99,29 @@ def fit_quintic(
     intervals = max(1, round(span / knot_spacing_s))
     h = span / intervals  # time unit of the fit: one knot spacing
     knots, omega, start_rows, end_rows = _basis_setup(intervals)
-    b = _basis(knots, len(omega), np.minimum(t / h, intervals), 0)  # (N, n)
+    b, b_first = bspline_basis(np.minimum(t / h, intervals), _K, intervals)  # (N, n), (N,)
 
     # Start: the first three coefficients solve a lower-triangular system; the rest are free.
     c_fix = np.zeros((0, data.shape[1]))
     if start is not None:
         scaled = np.asarray(start, dtype=np.float64) * (h ** np.arange(3.0))[:, None]
         c_fix = np.linalg.solve(start_rows[:, :3], scaled)
-    m = len(c_fix)
-    bz = b[:, m:]
-    target = data - b[:, :m] @ c_fix
-    a_mat = bz.T @ bz
-    rhs_data = bz.T @ target
-    rhs_pen = omega[m:, :m] @ c_fix
-    if end:  # stiff penalty: the end rows touch only the last three coefficients (the band is kept)
-        rows = end_rows[[nu for nu, _ in end]]
-        vals = np.stack([np.asarray(v, dtype=np.float64) * h**nu for nu, v in end])
-        w = 1e8 * max(float(np.trace(a_mat)) / len(a_mat), 1.0)
-        a_mat = a_mat + w * rows[:, m:].T @ rows[:, m:]
-        rhs_data = rhs_data + w * rows[:, m:].T @ (vals - rows[:, :m] @ c_fix)
-    q_mat = omega[m:, m:] + 1e-10 * np.trace(omega) / len(omega) * np.eye(len(a_mat))  # w/o start
-    ab_a, ab_q = _upper_bands(a_mat, _K), _upper_bands(q_mat, _K)
+    # End: stiff penalty rows (they touch only the last three coefficients, so the band is kept).
+    end_b = end_rows[[nu for nu, _ in end]] if end else np.zeros((0, len(omega)))
+    end_v = np.stack([np.asarray(v, dtype=np.float64) * h**nu for nu, v in end]) if end else c_fix[:0]
     sigma = noise_sigma(data)
     allowed = np.array(
-        [max(min(tol, float(np.linalg.norm(sigma[cols]))), 1e-12) ** 2 for cols, tol in groups]
+        [max(min(tol, float(np.linalg.norm(sigma[cols]))), 1e-12) ** 2 for cols, tol in groups] + [np.inf]
     )
-
-    def solve(log_mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Coefficients ``(K, n − m, D)`` for K weights at once (one block-diagonal banded solve), and
-        whether each one's residual is within what is allowed."""
-        mu = 10.0**log_mu
-        ab = (ab_a[None] + mu[:, None, None] * ab_q[None]).transpose(1, 0, 2).reshape(_K + 1, -1)
-        rhs = (rhs_data[None] - mu[:, None, None] * rhs_pen[None]).reshape(-1, data.shape[1])
-        z = scipy.linalg.solveh_banded(ab, rhs, check_finite=False).reshape(len(mu), -1, data.shape[1])
-        r2 = (np.matmul(bz, z) - target) ** 2
-        mse = np.stack([r2[:, :, cols].sum(axis=2).mean(axis=1) for cols, _ in groups], axis=1)
-        return z, np.all(mse <= allowed, axis=1)
-
-    # Largest μ within the allowance (residuals grow with μ), on a grid of half decades solved at once.
+    col_group = np.full(data.shape[1], len(groups), dtype=np.int64)  # the last (unbounded): no group
+    for g, (cols, _) in enumerate(groups):
+        col_group[cols] = g
+    # The largest μ within the allowance, on a grid of half decades.
     grid = np.arange(-6.0, 6.0 * math.log10(max(smoothing_s / h, 0.5)) + 1e-9, 0.5)
-    z, ok = solve(grid)
-    k = int(np.flatnonzero(ok)[-1]) if ok.any() else 0
+    coef, _ = fit_quintic_coefficients(
+        b, b_first, data, c_fix, omega, end_b, end_v.reshape(len(end_b), data.shape[1]), 10.0**grid,
+        col_group, allowed, _K,
+    )  # fmt: skip
     knots_s = knots * h
     knots_s[-(_K + 1) :] = span  # exactly, so that sampling at the duration stays inside the base interval
-    return BSpline(knots_s, np.concatenate([c_fix, z[k]]), _K, extrapolate=False)
+    return BSpline(knots_s, coef, _K, extrapolate=False)
