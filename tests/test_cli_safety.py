@@ -473,8 +473,11 @@ def _fake_plugin(root: Path, source: str) -> dict[str, str]:
 
 def test_a_raising_plugin_hook_is_named_with_its_distribution(tmp_path: Path) -> None:
     hook = "@fp2.plugins.hookimpl\ndef fp2_register_tasks(register):\n    raise RuntimeError('boom')\n"
-    line = refused(fp2("plugins", env=_fake_plugin(tmp_path, hook)), "'broken'", "broken-dist", "boom")
-    assert line.startswith("fp2 plugins: error:") and "fp2_register_tasks" in line
+    res = fp2("plugins", "--json", env=_fake_plugin(tmp_path, hook))
+    assert res.returncode == 0 and "Traceback" not in res.stderr, res.stderr
+    (broken,) = [b for b in json.loads(res.stdout)["broken"] if b["plugin"] == "broken"]
+    assert broken["distribution"] == "broken-dist"
+    assert "fp2_register_tasks" in broken["reason"] and "boom" in broken["reason"]
 
 
 def test_an_unexpected_exception_keeps_its_traceback_and_is_called_a_bug(tmp_path: Path) -> None:

@@ -22,13 +22,16 @@ def plugins_listing() -> dict[str, list[dict[str, str]]]:
             }
             for r in pm.list(kind)
         ]
+    out["broken"] = [
+        {"plugin": b.plugin, "distribution": b.distribution, "reason": b.reason} for b in pm.broken()
+    ]
     return out
 
 
 def register(app: typer.Typer) -> None:
     @app.command()
     def plugins(as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
-        """List every backend, task and robot, and the plugin that provided it."""
+        """List every backend, task and robot, the plugin that provided it, and broken plugins."""
         listing = plugins_listing()
         if as_json:
             typer.echo(json.dumps(listing, indent=2))
@@ -39,7 +42,10 @@ def register(app: typer.Typer) -> None:
         table = Table(title="fp2 plugins")
         for col in ("kind", "name", "plugin", "distribution", "description"):
             table.add_column(col)
+        broken = listing.pop("broken")
         for kind, rows in listing.items():
             for row in rows:
                 table.add_row(kind, row["name"], row["plugin"], row["distribution"], row["description"])
+        for row in broken:
+            table.add_row("BROKEN", "", row["plugin"], row["distribution"], row["reason"], style="red")
         Console(width=160).print(table)

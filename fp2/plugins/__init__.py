@@ -17,7 +17,9 @@ and one line in the distribution's ``pyproject.toml``::
 
 ``pip install -e .`` it and ``fp2 plugins`` lists it. Hooks: ``fp2_register_backends``,
 ``fp2_register_tasks``, ``fp2_register_robots``, ``fp2_register_commands`` (see
-:mod:`fp2.plugins.hookspecs`). Two plugins registering the same name is an error naming both.
+:mod:`fp2.plugins.hookspecs`). Two plugins registering the same name is an error naming both when that
+name is used; a plugin that fails to import, clashes or raises in a hook is listed as broken by
+``fp2 plugins`` and skipped, so it does not stop the commands that do not use it.
 Set ``FP2_DISABLE_PLUGIN_AUTOLOAD=1`` to load only FP2's builtin plugins (which use the same group).
 ``fp2 new-adapter NAME --out DIR`` writes a working backend plugin package to start from.
 """
@@ -28,6 +30,7 @@ from fp2.plugins.hookspecs import hookimpl, hookspec
 from fp2.plugins.manager import (
     DISABLE_AUTOLOAD_ENV,
     ENTRY_POINT_GROUP,
+    Broken,
     FP2PluginManager,
     PluginError,
     Registered,
@@ -41,6 +44,7 @@ __all__ = [
     "DISABLE_AUTOLOAD_ENV",
     "ENTRY_POINT_GROUP",
     "BackendSpec",
+    "Broken",
     "FP2PluginManager",
     "PluginError",
     "Registered",
