@@ -492,6 +492,37 @@ def test_an_unexpected_exception_keeps_its_traceback_and_is_called_a_bug(tmp_pat
     assert "fp2 crash: internal error" in res.stderr and "bug" in res.stderr.splitlines()[-1]
 
 
+def test_labels_out_is_guarded_like_the_other_writers(work: Path, tmp_path: Path) -> None:
+    """``fp2 labels --dataset D --out X`` (D + label features, written by lerobot's tools): a foreign
+    directory, a file, D itself or a directory inside D is refused with nothing touched; its own finished
+    output is replaced only with --overwrite."""
+    from fp2.labels.features import has_label_features
+
+    demos = work / "A"
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "keep.txt").write_text("not fp2's")
+    (tmp_path / "file.bin").write_bytes(b"\x00keep")
+    before, before_work = snapshot(work) | snapshot(tmp_path), snapshot(work)
+    for out, needles in (
+        (tmp_path / "mine", (str(tmp_path / "mine"), "did not write")),
+        (tmp_path / "file.bin", ("file.bin", "is a file")),
+        (demos, ("is the command's input --dataset",)),
+        (demos / "labelled", ("lies inside", "--dataset")),
+    ):
+        refused(fp2_here("labels", "--dataset", demos, "--out", out), *needles)
+    assert snapshot(work) | snapshot(tmp_path) == before
+    assert not (demos / "labelled").exists()
+    out = tmp_path / "labelled"
+    assert fp2_here("labels", "--dataset", demos, "--out", out, "--json").returncode == 0
+    assert has_label_features(out) and json.loads((out / MARKER).read_text())["state"] == "complete"
+    assert snapshot(work) == before_work  # D untouched
+    written = snapshot(out)
+    refused(fp2_here("labels", "--dataset", demos, "--out", out), "finished", "--overwrite")
+    assert snapshot(out) == written
+    assert fp2_here("labels", "--dataset", demos, "--out", out, "--overwrite").returncode == 0
+    assert has_label_features(out)
+
+
 def test_temporaries_of_live_processes_stay(tmp_path: Path) -> None:
     from fp2.atomic_io import remove_stale_temporaries
 

@@ -168,16 +168,32 @@ def register(app: typer.Typer) -> None:
             None, "--label-config", help="Label preset (default: the task)."
         ),
         as_json: bool = typer.Option(False, "--json"),
+        out: Path | None = typer.Option(
+            None, "--out", help="With --dataset: write a new dataset, it + the labels as features."
+        ),
+        overwrite: bool = OVERWRITE,
     ) -> None:
-        """Recover (Σ, S, Ŵ) labels: score them against the sim experts, or label an existing dataset."""
+        """Recover (Σ, S, Ŵ) labels: score them against the sim experts, or label an existing dataset
+        (beside it in fp2_labels/, or with --out as label.* features of a copy made by lerobot's tools)."""
         if (task is None) == (dataset is None):
             raise typer.BadParameter("give exactly one of --task (evaluate on expert demos) or --dataset")
+        if out is not None and dataset is None:
+            raise typer.BadParameter("--out: only with --dataset (a new dataset with label features)")
         if dataset is not None:
             from fp2.datasets import dataset_task
-            from fp2.labels import label_dataset
 
-            path = label_dataset(dataset, label_task or dataset_task(dataset))
-            result = {"dataset": str(dataset), "labels": str(path)}
+            preset = label_task or dataset_task(dataset)
+            if out is None:
+                from fp2.labels import label_dataset
+
+                result = {"dataset": str(dataset), "labels": str(label_dataset(dataset, preset))}
+            else:
+                from fp2.labels.features import write_label_features
+
+                reads = inputs("--dataset", [dataset])
+                with command_output(out, "fp2 labels", reads=reads, overwrite=overwrite):
+                    write_label_features(dataset, out, preset)
+                result = {"dataset": str(dataset), "labels": f"{out} (label.* features)"}
         else:
             from fp2.labels_eval import evaluate_labels_on_expert
 

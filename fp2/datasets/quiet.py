@@ -9,8 +9,11 @@ would print through FP2's own progress bar.
 from __future__ import annotations
 
 import contextlib
+import functools
+import logging
 from collections.abc import Iterator
 from functools import lru_cache
+from typing import Any
 
 
 @lru_cache(maxsize=1)
@@ -35,3 +38,31 @@ def no_hf_progress_bars() -> Iterator[None]:
     finally:
         if was_enabled:
             hf_logging.enable_progress_bar()
+
+
+@contextlib.contextmanager
+def quiet_loaders() -> Iterator[None]:
+    """Mute loose log lines of the loaders while a dataset opens: their errors come back as one
+    DatasetError, and FP2 datasets store PNG frames, so lerobot's video-decoder probe is noise."""
+    loggers = [logging.getLogger(n) for n in ("datasets", "lerobot.utils.import_utils")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        for lg, level in zip(loggers, levels, strict=True):
+            lg.setLevel(level)
+
+
+@contextlib.contextmanager
+def no_tqdm(module: Any) -> Iterator[None]:
+    """Inside the block, ``module.tqdm`` (a module that did ``from tqdm import tqdm``, e.g. lerobot's
+    ``dataset_tools``) draws no bar: tqdm's own switch (``TQDM_DISABLE``) is read only when tqdm is
+    imported."""
+    original = module.tqdm
+    module.tqdm = functools.partial(original, disable=True)
+    try:
+        yield
+    finally:
+        module.tqdm = original

@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
-import logging
 import os
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -14,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from fp2.datasets.features import WRENCH_KEY
-from fp2.datasets.quiet import no_hf_progress_bars, video_backend
+from fp2.datasets.quiet import no_hf_progress_bars, quiet_loaders, video_backend
 from fp2.errors import FP2Error
 
 
@@ -56,26 +53,11 @@ def open_dataset(root: str | os.PathLike[str], **kwargs: Any) -> Any:
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise DatasetError(f"dataset {path}: meta/info.json is not valid JSON ({e})") from e
     kwargs.setdefault("video_backend", video_backend())
-    with _quiet_loaders(), no_hf_progress_bars():
+    with quiet_loaders(), no_hf_progress_bars():
         try:
             return LeRobotDataset(f"local/{path.name}", root=path, **kwargs)
         except Exception as e:  # the loader's errors (arrow, datasets) say neither dataset nor file
             raise DatasetError(f"dataset {path}: cannot be read: {_root_cause(e)}") from e
-
-
-@contextlib.contextmanager
-def _quiet_loaders() -> Iterator[None]:
-    """Mute loose log lines of the loaders while a dataset opens: their errors come back as one
-    DatasetError, and FP2 datasets store PNG frames, so lerobot's video-decoder probe is noise."""
-    loggers = [logging.getLogger(n) for n in ("datasets", "lerobot.utils.import_utils")]
-    levels = [lg.level for lg in loggers]
-    for lg in loggers:
-        lg.setLevel(logging.CRITICAL)
-    try:
-        yield
-    finally:
-        for lg, level in zip(loggers, levels, strict=True):
-            lg.setLevel(level)
 
 
 def _root_cause(error: BaseException) -> str:

@@ -53,18 +53,14 @@ def labels_dir(root: str | os.PathLike[str]) -> Path:
     return Path(root) / LABELS_DIR
 
 
-def label_dataset(
+def recover_dataset_labels(
     root: str | os.PathLike[str], config: LabelConfig | str | None = None, *, lead: bool = True
-) -> Path:
-    """Recover labels for every episode of the dataset at ``root`` and write them beside it.
+) -> tuple[dict[str, np.ndarray], dict]:
+    """Labels of every episode of the dataset at ``root``: ``(columns, header)``.
 
-    Args:
-        root: a local LeRobotDataset v3 with ``observation.state`` and ``observation.wrench``
-            (``observation.twist`` is used when present, else the pose is differentiated).
-        config: a :class:`LabelConfig`, a task name of ``TASK_LABEL_CONFIGS``, or None (defaults).
-        lead: store lead-the-switch targets (the pre-lead labels are always stored too).
-
-    Returns the labels directory ``<root>/fp2_labels``.
+    ``columns``: name → ``(N, …)`` arrays in the dataset's episode order (rows of one episode in frame
+    order; ``episode_index`` and ``frame_index`` among them); ``header``: how they were made (the
+    ``labels.json`` written by :func:`label_dataset`).
     """
     cfg = label_config_for(config) if isinstance(config, str) else (config or LabelConfig())
     ds = open_dataset(root)
@@ -97,6 +93,23 @@ def label_dataset(
         "fps": float(ds.fps),
         "episodes": {str(ep.episode_index): ep.length for ep in episodes},
     }
+    return tensors, header
+
+
+def label_dataset(
+    root: str | os.PathLike[str], config: LabelConfig | str | None = None, *, lead: bool = True
+) -> Path:
+    """Recover labels for every episode of the dataset at ``root`` and write them beside it.
+
+    Args:
+        root: a local LeRobotDataset v3 with ``observation.state`` and ``observation.wrench``
+            (``observation.twist`` is used when present, else the pose is differentiated).
+        config: a :class:`LabelConfig`, a task name of ``TASK_LABEL_CONFIGS``, or None (defaults).
+        lead: store lead-the-switch targets (the pre-lead labels are always stored too).
+
+    Returns the labels directory ``<root>/fp2_labels``.
+    """
+    tensors, header = recover_dataset_labels(root, config, lead=lead)
     target = labels_dir(root)
     with atomic_directory(target) as tmp:
         save_file(tensors, str(tmp / LABELS_FILE), metadata={"type": LABELS_TYPE, "fp2_version": __version__})
@@ -128,20 +141,29 @@ def load_labels(root: str | os.PathLike[str], *, check_dataset: bool = True) -> 
             "write them with fp2.labels.label_dataset(root)"
         )
     header = json.loads((directory / HEADER_FILE).read_text())
+    tensors = load_file(str(directory / LABELS_FILE))
+    return label_set(tensors, header, directory, dataset_root=root if check_dataset else None)
+
+
+def label_set(
+    tensors: dict[str, np.ndarray], header: dict, where: Path, *, dataset_root: Path | None
+) -> LabelSet:
+    """The :class:`LabelSet` of stored label ``tensors`` and their ``header`` (from ``where``), checked
+    against the episodes of the dataset at ``dataset_root`` unless that is None."""
+    directory = where
     if header.get("type") != LABELS_TYPE or header.get("format_version") != FORMAT_VERSION:
         raise LabelError(
             f"{directory}: type {header.get('type')!r} format {header.get('format_version')!r}, "
             f"expected {LABELS_TYPE!r} format {FORMAT_VERSION}"
         )
-    cfg = config_from_dict(LabelConfig, header["config"], where=f"{directory / HEADER_FILE}:config")
-    tensors = load_file(str(directory / LABELS_FILE))
+    cfg = config_from_dict(LabelConfig, header["config"], where=f"{directory}:config")
     lengths = {int(k): int(v) for k, v in header["episodes"].items()}
     total = sum(lengths.values())
     for key, arr in tensors.items():
         if len(arr) != total:
             raise LabelError(f"{directory}: {key} has {len(arr)} rows, the header lists {total} frames")
-    if check_dataset:
-        actual = _dataset_lengths(root)
+    if dataset_root is not None:
+        actual = _dataset_lengths(dataset_root)
         if actual != lengths:
             diff = {e: (lengths.get(e), actual.get(e)) for e in sorted(set(actual) | set(lengths))}
             diff = {e: v for e, v in diff.items() if v[0] != v[1]}
