@@ -88,12 +88,15 @@ def _label_config(task: str | None, instruction: str) -> Any:
 
 
 def _episode_labels(root: Path, episodes: list, task: str | None) -> list[Any]:
+    """Stored labels when the dataset has them (the ``fp2_labels/`` side-car, else ``label.*`` features
+    written by ``fp2 labels --out``), otherwise recovered here."""
     from fp2.labels import labels_dir, load_labels
     from fp2.labels.evaluate import recover_episode
+    from fp2.labels.features import read_label_features
 
-    if labels_dir(root).exists():
-        labels = load_labels(root)
-        return [labels[ep.episode_index] for ep in episodes]
+    stored = load_labels(root) if labels_dir(root).exists() else read_label_features(root)
+    if stored is not None:
+        return [stored[ep.episode_index] for ep in episodes]
     from fp2.datasets import dataset_task
 
     task = task or dataset_task(root)
