@@ -87,8 +87,14 @@ def test_trials_round_trip_and_reports(tmp_path: Path) -> None:
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_two_trial_eval_run_end_to_end(tmp_path: Path) -> None:
-    """A tiny run directory (2 demos, a few optimiser steps per stage) evaluated for 2 trials per method."""
+def test_two_trial_eval_run_end_to_end(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capfd: pytest.CaptureFixture[str]
+) -> None:
+    """A tiny run directory (2 demos, a few optimiser steps per stage) evaluated for 2 trials per method;
+    a warning logged while the stack loads lands in the summary and the trial records, not on stderr."""
+    import logging
+
+    import fp2.evaluation.run_eval as run_eval
     from fp2.bench.timing import single_thread
     from fp2.evaluation.run_eval import RUN_FILE, EvalSpec, evaluate
     from fp2.training.compressor_stage import CompressorStageConfig, train_compressor_stage
@@ -122,16 +128,29 @@ def test_two_trial_eval_run_end_to_end(tmp_path: Path) -> None:
     layout = {"task": "insert_peg", "demos": {"insert_peg": "demos"}, "adapted": "s1", "compressor": "s2",
               "force_policies": {"fp2": "s3"}}  # fmt: skip
     (run / RUN_FILE).write_text(json.dumps(layout))
+    load_stack = run_eval._load_stack
+
+    def warning_stack(spec: EvalSpec):
+        logging.getLogger("fp2_adapters.test").warning("backend %s: weights look odd", "toy")
+        return load_stack(spec)
+
+    monkeypatch.setattr(run_eval, "_load_stack", warning_stack)
+    capfd.readouterr()
     for method in ("foundation", "fp2"):
         spec = EvalSpec("insert_peg", str(run), method, image_size=16, overrides=("episode_steps=60",))
         summary = evaluate(spec, 2, 100_000, tmp_path / method, workers=1)
         assert summary["trials"] == 2 and 0.0 <= summary["success_rate"] <= 1.0
         metrics = json.loads((tmp_path / method / "metrics.json").read_text())
         assert metrics["trials"] == 2
+        warning = "fp2_adapters.test: backend toy: weights look odd"
+        assert summary["warnings"] == metrics["warnings"] and warning in summary["warnings"]
+        assert "weights look odd" not in capfd.readouterr().err
+        assert warning in (tmp_path / method / "summary.md").read_text()
         assert (tmp_path / method / "summary.md").is_file()
         trials = load_trials(next((tmp_path / method).glob("trials_*.json")))
         assert [t.seed for t in trials] == [100_000, 100_001]
         assert all(t.steps > 0 and t.forces_tcp.shape == (t.steps, 3) for t in trials)
         assert all(e["trial"] == t.trial for t in trials for e in t.safety_log)
+        assert all(warning in t.warnings for t in trials)
         if method == "fp2":
             assert "pi" in trials[0].latency_ms

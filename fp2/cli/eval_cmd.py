@@ -62,5 +62,5 @@ def register(app: typer.Typer) -> None:
             kw = {"backend": backend, "workers": workers} | ({"eval_trials": trials} if trials else {})
             cfg = replace(cfg, **kw)
             report = run_pipeline(cfg, out, log=lambda m: typer.echo(m, err=True))
-        keys = ("task", "foundation", "fp2")
+        keys = ("task", "foundation", "fp2", "warnings")
         typer.echo(json.dumps({k: report[k] for k in keys}) if as_json else json.dumps(report, indent=2))

@@ -11,7 +11,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from fp2.evaluation.run_eval import RUN_FILE, EvalSpec, evaluate
+from fp2.collected_warnings import collect_warnings, merge
+from fp2.evaluation.run_eval import RUN_FILE, SAFETY_LOGGER, EvalSpec, evaluate
 from fp2.training.compressor_stage import CompressorStageConfig, train_compressor_stage
 from fp2.training.force_policy_stage import ForcePolicyStageConfig, train_force_policy_stage
 from fp2.training.loop import TrainConfig
@@ -49,6 +50,18 @@ def _done(path: Path, marker: str) -> bool:
 
 
 def run_pipeline(config: PipelineConfig, out: str | Path, *, log: Any = print) -> dict[str, Any]:
+    """Run (or continue) every stage into ``out`` and evaluate; the report (also ``report.json``) lists
+    the warnings logged on the way (stages and evals) under ``"warnings"``."""
+    with collect_warnings(skip=(SAFETY_LOGGER,)) as warns:
+        report = _run_pipeline(config, Path(out), log)
+    evals = [json.loads((Path(out) / "eval" / m / "metrics.json").read_text()).get("warnings", []) for m in
+             ("foundation", "fp2")]  # fmt: skip
+    report["warnings"] = merge(warns, *evals)
+    (Path(out) / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    return report
+
+
+def _run_pipeline(config: PipelineConfig, out: Path, log: Any) -> dict[str, Any]:
     from fp2_plugins.mujoco.demos import record_demos
     from fp2_plugins.mujoco.tasks import TASKS
 
@@ -124,5 +137,4 @@ def run_pipeline(config: PipelineConfig, out: str | Path, *, log: Any = print) -
         "contact_phase_rate": {m: results[m]["contact_phase_rate"] for m in results},
         "failures": {m: results[m]["failures"] for m in results},
     }
-    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     return report

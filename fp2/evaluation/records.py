@@ -42,6 +42,8 @@ class TrialResult:
     steps: int = 0
     # Safety-layer events and log messages of this trial: {"trial", "step", "time_s", "kind", "detail"}.
     safety_log: list[dict[str, Any]] = field(default_factory=list)
+    # Other warnings logged while this trial ran (fp2.collected_warnings), each once.
+    warnings: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)

@@ -18,9 +18,11 @@ from typing import Any
 
 import numpy as np
 
+from fp2.collected_warnings import collect_warnings, merge
 from fp2.evaluation.records import TrialResult
 
 RUN_FILE = "run.json"
+SAFETY_LOGGER = "fp2.control.safety"  # its messages go to the trial records (safety_log)
 MAX_SAFETY_RECORDS = 100  # per trial and kind of record: a chattering fault must not bloat the JSON
 
 
@@ -127,14 +129,16 @@ def _init_worker(spec: EvalSpec) -> None:
     _WORKER.clear()
     _WORKER["spec"] = spec
     capture = _SafetyLogCapture()
-    safety_logger = logging.getLogger("fp2.control.safety")
+    safety_logger = logging.getLogger(SAFETY_LOGGER)
     safety_logger.addHandler(capture)
     safety_logger.propagate = False
     _WORKER["safety_log"] = capture
-    try:
-        _WORKER["stack"] = _load_stack(spec)
-    except Exception as e:
-        _WORKER["error"] = e
+    with collect_warnings(skip=(SAFETY_LOGGER,)) as startup:
+        try:
+            _WORKER["stack"] = _load_stack(spec)
+        except Exception as e:
+            _WORKER["error"] = e
+    _WORKER["startup_warnings"] = startup
 
 
 def _run_trial(args: tuple[int, int]) -> TrialResult:
@@ -162,10 +166,11 @@ def _run_trial(args: tuple[int, int]) -> TrialResult:
     )
     robot = TaskEnvRobot(env)
     duration = env.config.episode_steps * robot.period_s
-    try:
-        log = run_episode(robot, stack, config, duration_s=duration, seed=seed)
-    finally:
-        robot.close()
+    with collect_warnings(skip=(SAFETY_LOGGER,)) as warns:
+        try:
+            log = run_episode(robot, stack, config, duration_s=duration, seed=seed)
+        finally:
+            robot.close()
     summary = log.meta.get("robot", {})
     safety_log = [
         {"trial": trial, **{k: e[k] for k in ("step", "time_s", "kind", "detail")}}
@@ -188,6 +193,7 @@ def _run_trial(args: tuple[int, int]) -> TrialResult:
         safety_events=dict(Counter(str(e["kind"]) for e in log.events)),
         steps=len(log),
         safety_log=safety_log,
+        warnings=merge(_WORKER.get("startup_warnings", []), warns),
     )
 
 
@@ -235,23 +241,34 @@ def evaluate(
 
     out = Path(out)
     check_run(spec)
-    results = run_trials(spec, trials, seed, workers=workers)
-    out.mkdir(parents=True, exist_ok=True)  # only now: a failed run leaves no empty --out
-    demos = demo_forces_of(spec.run, spec.task)
-    summary = summarize(results, demos)
+    with collect_warnings(skip=(SAFETY_LOGGER,)) as warns:
+        results = run_trials(spec, trials, seed, workers=workers)
+        out.mkdir(parents=True, exist_ok=True)  # only now: a failed run leaves no empty --out
+        demos = demo_forces_of(spec.run, spec.task)
+        summary = summarize(results, demos)
+    warnings = merge(warns, *(r.warnings for r in results))
     name = results[0].method
     save_trials(out / f"trials_{_safe(name)}", results)
     write_metrics(
         out,
         {name: summary},
-        extra={"task": spec.task, "seed": seed, "trials": trials, "variant": spec.variant},
+        extra={
+            "task": spec.task,
+            "seed": seed,
+            "trials": trials,
+            "variant": spec.variant,
+            "warnings": warnings,
+        },
     )
     write_summary(out, {name: summary}, title=f"{spec.task}: {name}", cr_task=spec.task == "wipe_curve")
+    if warnings:
+        with (out / "summary.md").open("a") as f:
+            f.write("\n## Warnings\n\n" + "".join(f"- {w}\n" for w in warnings))
     plot_force_profiles(
         out / f"force_{_safe(name)}.png", demos, {name: results}, title=f"{spec.task}: {name}"
     )
     plot_failure_bars(out / f"failures_{_safe(name)}.png", {name: summary}, title=f"{spec.task}: outcomes")
-    return summary.to_json()
+    return {**summary.to_json(), "warnings": warnings}
 
 
 def _safe(name: str) -> str:
