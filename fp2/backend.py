@@ -111,10 +111,55 @@ class RFMOutput:
         return self._action_latent
 
 
+@dataclass(frozen=True)
+class BackendInfo:
+    """What a backend *is*, in one record (a backend returns it from :attr:`RFMBackend.info`).
+
+    Attributes:
+        token_dim: D of the contextual tokens.
+        chunk_length: H_a, the number of actions in one chunk.
+        action_period_s: seconds between chunk entries.
+        action_layout: layout of one action vector.
+        lora_targets: module-name suffixes ``peft.LoraConfig(target_modules=...)`` wraps (empty: no LoRA).
+        cameras: cameras the backend reads, as in ``observation.images.<cam>``.
+        training_clip_offsets_s: times (s, from the current frame) of the image clip
+            :meth:`RFMBackend.training_loss` needs per camera, as ``observation.images.<cam>``
+            ``(B, T, 3, H, W)``; None = one image ``(B, 3, H, W)``. World models that learn to predict future
+            frames set this (lerobot's ``observation_delta_indices``).
+    """
+
+    token_dim: int
+    chunk_length: int
+    action_period_s: float
+    action_layout: ActionLayout = TCP_POSE_QUAT_GRIPPER
+    lora_targets: tuple[str, ...] = ()
+    cameras: tuple[str, ...] = ()
+    training_clip_offsets_s: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("token_dim", "chunk_length"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"BackendInfo.{name}: expected an int >= 1, got {value!r}")
+        if not self.action_period_s > 0:
+            raise ValueError(f"BackendInfo.action_period_s: expected > 0 s, got {self.action_period_s!r}")
+        for name in ("lora_targets", "cameras"):
+            value = getattr(self, name)
+            if not isinstance(value, tuple) or not all(isinstance(v, str) for v in value):
+                raise ValueError(f"BackendInfo.{name}: expected a tuple of str, got {value!r}")
+
+
 class RFMBackend(abc.ABC):
     """A frozen-able RFM behind FP2. Subclass this in an adapter plugin.
 
-    Class attributes a subclass sets: ``name``. Properties describe the model; methods run it.
+    A subclass sets ``name``, stores its torch model in ``self._module`` (or assigns ``self.module``), returns
+    a :class:`BackendInfo` from :attr:`info` and implements :meth:`infer`, :meth:`training_loss`,
+    :meth:`make_fake_batch`, :meth:`save` and :meth:`load`; :meth:`fit_normalization` is optional.
+
+    LoRA persistence is the core's, not the subclass's: :meth:`save` is always called with the plain model
+    in ``self.module`` (a peft adapter's LoRA layers are swapped out for the call) and the adapter is written
+    beside it in ``<dir>/adapter/`` (peft's format); :meth:`load` re-attaches that adapter. A subclass saves
+    and loads only its own model (:func:`fp2.lora.persist_lora` wraps both when the subclass is defined).
     """
 
     name: str = "backend"
@@ -122,51 +167,110 @@ class RFMBackend(abc.ABC):
     """Backbone passes run so far; adapters increment it once per backbone pass (``fp2 inspect`` checks
     that one :meth:`infer` costs exactly one)."""
 
+    checkpoint_path: str | None = None
+    """The local checkpoint this backend was loaded from (recorded as a LoRA adapter's base)."""
+
+    _module: torch.nn.Module
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        from fp2.lora import persist_lora
+
+        persist_lora(cls)
+
     # --- what the model is -------------------------------------------------------------------
     @property
     @abc.abstractmethod
+    def info(self) -> BackendInfo:
+        """Token width, chunk length and period, action layout, LoRA targets, cameras."""
+
+    @property
     def module(self) -> torch.nn.Module:
-        """The underlying torch module (what peft wraps and what stage 1 trains).
+        """The torch module stage 1 trains: the backend's model, or its peft wrapper once LoRA-adapted."""
+        return self._module
 
-        Give it a setter too: :func:`fp2.lora.apply_lora` replaces it with the peft wrapper.
-        """
+    @module.setter
+    def module(self, module: torch.nn.Module) -> None:
+        from fp2.lora import unwrap
+
+        current = getattr(self, "_module", None)
+        if current is not None and not isinstance(unwrap(module), type(unwrap(current))):
+            expected = type(unwrap(current)).__name__
+            raise TypeError(
+                f"{type(self).__name__}.module: expected a {expected} or its peft wrapper, "
+                f"got {type(module).__name__}"
+            )
+        self._module = module
+        self._module_changed()
+
+    def _module_changed(self) -> None:  # noqa: B027 (an optional hook, empty by default)
+        """Called after :attr:`module` is replaced (e.g. by the peft wrapper); re-attach hooks here."""
 
     @property
-    @abc.abstractmethod
+    def model(self) -> torch.nn.Module:
+        """The backend's own model (inside the peft wrapper when LoRA-adapted)."""
+        from fp2.lora import unwrap
+
+        return unwrap(self._module)
+
+    @property
+    def device(self) -> torch.device:
+        return next(self._module.parameters()).device
+
+    def to(self, device: str | torch.device) -> RFMBackend:
+        self._module.to(device)
+        return self
+
+    # Shorthands for the fields of :attr:`info`.
+    @property
     def token_dim(self) -> int:
-        """D of the contextual tokens."""
+        return self.info.token_dim
 
     @property
-    @abc.abstractmethod
     def chunk_length(self) -> int:
-        """H_a, the number of actions in one chunk."""
+        return self.info.chunk_length
 
     @property
-    @abc.abstractmethod
     def action_period_s(self) -> float:
-        """Seconds between chunk entries."""
+        return self.info.action_period_s
 
     @property
-    @abc.abstractmethod
     def action_layout(self) -> ActionLayout:
-        """Layout of one action vector."""
+        return self.info.action_layout
 
     @property
-    @abc.abstractmethod
     def lora_target_modules(self) -> tuple[str, ...]:
-        """Module-name suffixes that ``peft.LoraConfig(target_modules=...)`` should wrap."""
-
-    @property
-    def training_clip_offsets_s(self) -> tuple[float, ...] | None:
-        """Times (s, from the current frame) of the image clip :meth:`training_loss` needs per camera, as
-        ``observation.images.<cam>`` ``(B, T, 3, H, W)``; None = one image (B, 3, H, W). World models that
-        learn to predict future frames set this (lerobot's ``observation_delta_indices``)."""
-        return None
+        return self.info.lora_targets
 
     @property
     def camera_names(self) -> tuple[str, ...]:
-        """Cameras the backend reads, as in ``observation.images.<cam>``."""
-        return ()
+        return self.info.cameras
+
+    @property
+    def training_clip_offsets_s(self) -> tuple[float, ...] | None:
+        return self.info.training_clip_offsets_s
+
+    # --- normalisation (optional) --------------------------------------------------------------
+    def fit_normalization(
+        self,
+        state: torch.Tensor,
+        action: torch.Tensor,
+        action_is_pad: torch.Tensor | None = None,
+        wrench: torch.Tensor | None = None,
+    ) -> Any:
+        """Set data-dependent normalisers from demonstrations before stage 1 trains a fresh model.
+
+        ``state (N, P)``, ``action (N, H_a, A)``, ``action_is_pad (N, H_a)`` bool, ``wrench (N, 6)`` (N, N·m).
+        Stage 1 calls it when it builds the model itself (no ``--base``) or when :attr:`needs_normalization`
+        says a loaded base lacks statistics for FP2's layout. The default does nothing (no normalisers).
+        """
+        return None
+
+    @property
+    def needs_normalization(self) -> bool:
+        """True when the model has no statistics for FP2's action layout yet (e.g. a lerobot checkpoint
+        trained on another action space); stage 1 then calls :meth:`fit_normalization` even on a base."""
+        return False
 
     # --- running it --------------------------------------------------------------------------
     @abc.abstractmethod
@@ -186,12 +290,14 @@ class RFMBackend(abc.ABC):
     # --- persistence -------------------------------------------------------------------------
     @abc.abstractmethod
     def save(self, directory: str | os.PathLike[str]) -> None:
-        """Write weights + config to a local directory (atomic)."""
+        """Write the model's weights + config to a local directory (atomic). ``self.module`` is the plain
+        model here (see the class docstring: a LoRA adapter is the core's to save)."""
 
     @classmethod
     @abc.abstractmethod
     def load(cls, directory: str | os.PathLike[str]) -> RFMBackend:
-        """Load from a local directory written by :meth:`save` (never needs the hub)."""
+        """Load from a local directory written by :meth:`save` (never needs the hub); the core attaches
+        ``<dir>/adapter/`` afterwards when there is one."""
 
     def eval(self) -> RFMBackend:
         self.module.eval()

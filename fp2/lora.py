@@ -6,6 +6,9 @@ A backend supports LoRA when its ``module`` property has a setter (the helpers s
 has a ``checkpoint_path`` attribute, that base checkpoint is recorded as ``base_model_name_or_path`` in
 the adapter's ``adapter_config.json``.
 
+:func:`persist_lora` is where an adapted backend's checkpoint is made, once for every backend: its own
+``save`` writes the plain model, the adapter goes to ``<dir>/adapter/``, and ``load`` attaches it again.
+
 Example::
 
     backend = apply_lora(ToyBackend.create(tiny=True), rank=8, alpha=16)
@@ -16,10 +19,13 @@ Example::
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import os
 import sys
 import tempfile
 import warnings
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +38,8 @@ from fp2.checkpoint import CheckpointError, atomic_directory
 warnings.filterwarnings("ignore", message="Support for Transformers < 5.6", category=FutureWarning)
 
 ADAPTER_CONFIG_FILE = "adapter_config.json"
+ADAPTER_DIR = "adapter"
+"""Where a saved backend keeps its LoRA adapter: ``<checkpoint>/adapter/`` in peft's format."""
 _LORA_MARK = "lora_"
 _PEFT_BASE_LAYER = ".base_layer."
 
@@ -172,3 +180,74 @@ def load_lora_adapter(backend: Any, directory: str | os.PathLike[str], *, traina
         raise CheckpointError(f"{what}: {e}") from e
     _set_module(backend, wrapped)
     return backend
+
+
+@contextlib.contextmanager
+def plain_model(backend: Any) -> Iterator[torch.nn.Module]:
+    """Within the block ``backend.module`` is its own model with every LoRA layer swapped back for the
+    layer it wraps (same parameter objects: base weights only, under the un-adapted names); afterwards the
+    peft wrapper is back exactly as it was. A no-op for an un-adapted backend."""
+    wrapped = backend.module
+    if not is_lora_wrapped(wrapped):
+        yield wrapped
+        return
+    from peft.tuners.lora import LoraLayer
+
+    model = unwrap(wrapped)
+    swaps = []
+    for name, layer in list(model.named_modules()):
+        if isinstance(layer, LoraLayer):
+            parent_name, _, child = name.rpartition(".")
+            swaps.append((model.get_submodule(parent_name), child, layer))
+    for parent, child, layer in swaps:
+        setattr(parent, child, layer.get_base_layer())
+    backend._module = model
+    try:
+        yield model
+    finally:
+        for parent, child, layer in swaps:
+            setattr(parent, child, layer)
+        backend._module = wrapped
+
+
+def persist_lora(cls: type) -> None:
+    """Make ``cls.save`` / ``cls.load`` (as the class defines them) carry a LoRA adapter: ``save`` runs on
+    the plain model (:func:`plain_model`) into a temporary directory, the adapter is added under
+    :data:`ADAPTER_DIR` and the whole is swapped into place atomically; ``load`` attaches
+    ``<dir>/adapter/`` when present and the loaded backend has none yet. Called for every
+    :class:`fp2.backend.RFMBackend` subclass when it is defined."""
+    own = cls.__dict__
+    if "save" in own and not getattr(own["save"], "_fp2_persists_lora", False):
+        cls.save = _saving_lora(own["save"])  # type: ignore[attr-defined]
+    load = own.get("load")
+    if isinstance(load, classmethod) and not getattr(load.__func__, "_fp2_persists_lora", False):
+        cls.load = classmethod(_loading_lora(load.__func__))  # type: ignore[attr-defined]
+
+
+def _saving_lora(save: Callable[..., None]) -> Callable[..., None]:
+    @functools.wraps(save)
+    def wrapper(self: Any, directory: str | os.PathLike[str], *args: Any, **kwargs: Any) -> None:
+        if not is_lora_wrapped(self.module):
+            save(self, directory, *args, **kwargs)
+            return
+        files = lora_adapter_files(self)
+        with atomic_directory(Path(directory)) as tmp, plain_model(self):
+            save(self, tmp, *args, **kwargs)
+            write_files(tmp / ADAPTER_DIR, files)
+
+    wrapper._fp2_persists_lora = True  # type: ignore[attr-defined]
+    return wrapper
+
+
+def _loading_lora(load: Callable[..., Any]) -> Callable[..., Any]:
+    @functools.wraps(load)
+    def wrapper(cls: type, directory: str | os.PathLike[str], *args: Any, **kwargs: Any) -> Any:
+        backend = load(cls, directory, *args, **kwargs)
+        adapter = Path(directory) / ADAPTER_DIR
+        if (adapter / ADAPTER_CONFIG_FILE).is_file() and not is_lora_wrapped(backend.module):
+            load_lora_adapter(backend, adapter)
+            backend.eval()
+        return backend
+
+    wrapper._fp2_persists_lora = True  # type: ignore[attr-defined]
+    return wrapper

@@ -147,7 +147,7 @@ def test_lora_stage1_trains_only_adapters_and_checkpoints_round_trip(tmp_path: P
     loaded = get_plugin_manager().backend("lingbot_va").factory(checkpoint=str(tmp_path / "ckpt"))
     assert lora.is_lora_wrapped(loaded.module) and loaded.config.noise_seed == 0
     assert _same(loaded.infer(batch), out)
-    with pytest.raises(CheckpointError, match="fp2"):
+    with pytest.raises(CheckpointError, match=r"missing config\.json"):
         type(backend).load(tmp_path / "adapter")
 
 

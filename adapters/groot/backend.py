@@ -34,19 +34,16 @@ from typing import Any
 import torch
 from torch import nn
 
-from fp2 import lora
-from fp2.atomic_io import write_files
-from fp2.backend import TCP_POSE_QUAT_GRIPPER, ActionLayout, Batch, RFMBackend, RFMOutput
-from fp2.checkpoint import CheckpointError, atomic_directory, read_checkpoint, write_checkpoint
+from fp2.backend import BackendInfo, Batch, RFMOutput
+from fp2.checkpoint import CheckpointError
 from fp2.config import ConfigError, config_from_dict, config_to_dict
 from fp2_adapters.groot import batch as batch_io
 from fp2_adapters.groot.config import GrootBackendConfig, tiny_backend_config, tiny_model_configs
 from fp2_adapters.groot.tcp_codec import MODEL_ACTION_DIM, TcpDeltaCodec, fake_tcp_batch
+from fp2_adapters.lerobot_policy import LerobotPolicyBackend
 
 CHECKPOINT_TYPE = "fp2.groot"
-FP2_DIR = "fp2"
 TOKENIZER_DIR = "tokenizer"
-ADAPTER_DIR = "adapter"
 LORA_TARGET_MODULES = ("q_proj", "v_proj", "to_q", "to_k", "to_v")
 
 
@@ -61,11 +58,14 @@ def seeded(seed: int | None, device: torch.device) -> Iterator[None]:
         yield
 
 
-class GrootBackend(RFMBackend):
+class GrootBackend(LerobotPolicyBackend):
     """GR00T N1.7 (lerobot) as an FP2 backend. Build it with :meth:`create`; ``module`` is the ``GrootPolicy``
     (or its peft wrapper)."""
 
     name = "groot"
+    checkpoint_type = CHECKPOINT_TYPE
+    policy_type = "groot"
+    config_class = GrootBackendConfig
 
     def __init__(
         self,
@@ -85,7 +85,6 @@ class GrootBackend(RFMBackend):
         self.backbone_config = dict(backbone_config)
         self.codec = TcpDeltaCodec(config.chunk_length)
         self.checkpoint_path = checkpoint_path
-        """The local checkpoint this backend was loaded from (recorded as a LoRA adapter's base)."""
         self._backbone_passes = 0
         self._hooked: int | None = None
         self._module: nn.Module = policy
@@ -132,26 +131,8 @@ class GrootBackend(RFMBackend):
         return cls(config, policy, build_tiny_tokenizer(), model_config, backbone_config)
 
     # --- what the model is -----------------------------------------------------------------------
-    @property
-    def module(self) -> nn.Module:
-        return self._module
-
-    @module.setter
-    def module(self, module: nn.Module) -> None:
-        from lerobot.policies.groot.modeling_groot import GrootPolicy
-
-        if not isinstance(lora.unwrap(module), GrootPolicy):
-            raise TypeError(
-                "GrootBackend.module: expected a GrootPolicy or its peft wrapper, "
-                f"got {type(module).__name__}"
-            )
-        self._module = module
+    def _module_changed(self) -> None:
         self._hook_backbone()
-
-    @property
-    def policy(self) -> Any:
-        """lerobot's ``GrootPolicy`` (inside the peft wrapper when LoRA-adapted)."""
-        return lora.unwrap(self._module)
 
     def _hook_backbone(self) -> None:
         backbone = self.policy._groot_model.backbone
@@ -170,53 +151,24 @@ class GrootBackend(RFMBackend):
         return self._backbone_passes
 
     @property
-    def token_dim(self) -> int:
-        return int(self.model_config["backbone_embedding_dim"])
+    def info(self) -> BackendInfo:
+        return BackendInfo(
+            token_dim=int(self.model_config["backbone_embedding_dim"]),
+            chunk_length=self.config.chunk_length,
+            action_period_s=self.config.action_period_s,
+            lora_targets=LORA_TARGET_MODULES,
+            cameras=tuple(self.config.cameras),
+        )
 
     @property
     def num_tokens(self) -> int:
         """S: fixed prompt length (chat header, image tokens of every camera, instruction, end of turn)."""
         return self.inputs.sequence_length
 
-    @property
-    def chunk_length(self) -> int:
-        return self.config.chunk_length
-
-    @property
-    def action_period_s(self) -> float:
-        return self.config.action_period_s
-
-    @property
-    def action_layout(self) -> ActionLayout:
-        return TCP_POSE_QUAT_GRIPPER
-
-    @property
-    def lora_target_modules(self) -> tuple[str, ...]:
-        return LORA_TARGET_MODULES
-
-    @property
-    def camera_names(self) -> tuple[str, ...]:
-        return self.config.cameras
-
-    @property
-    def device(self) -> torch.device:
-        return next(self._module.parameters()).device
-
     def to(self, device: str | torch.device) -> GrootBackend:
         self._module.to(device)
         self.policy.config.device = str(torch.device(device))
         return self
-
-    # --- normalisation ---------------------------------------------------------------------------
-    def fit_normalization(
-        self,
-        state: torch.Tensor,
-        action: torch.Tensor,
-        action_is_pad: torch.Tensor | None = None,
-        wrench: torch.Tensor | None = None,
-    ) -> dict[str, torch.Tensor]:
-        """Codec statistics from demos (``state (N, 8)``, ``action (N, H_a, 8)``); GR00T takes no wrench."""
-        return self.codec.fit(state, action, action_is_pad)
 
     # --- inputs ----------------------------------------------------------------------------------
     def model_inputs(self, batch: Batch) -> dict[str, torch.Tensor]:
@@ -332,28 +284,11 @@ class GrootBackend(RFMBackend):
         )
 
     # --- persistence -----------------------------------------------------------------------------
-    def save(self, directory: str | os.PathLike[str]) -> None:
-        """Atomically write lerobot's layout, ``fp2/``, ``tokenizer/`` (+ ``adapter/``): see module doc."""
-        from fp2_adapters.groot.build import write_lerobot_layout
+    def _fp2_config(self) -> dict[str, Any]:
+        return {**super()._fp2_config(), "model": self.model_config, "backbone": self.backbone_config}
 
-        target = Path(directory)
-        with atomic_directory(target) as tmp:
-            adapted = lora.is_lora_wrapped(self._module)
-            write_lerobot_layout(tmp, self.policy.config, lora.base_state_dict(self._module))
-            write_checkpoint(
-                tmp / FP2_DIR,
-                type=CHECKPOINT_TYPE,
-                config={
-                    "backend": config_to_dict(self.config),
-                    "model": self.model_config,
-                    "backbone": self.backbone_config,
-                },
-                state_dict=self.codec.stats(),
-                meta={"adapter": ADAPTER_DIR if adapted else None, "base_checkpoint": self.checkpoint_path},
-            )
-            self.tokenizer.save_pretrained(str(tmp / TOKENIZER_DIR))
-            if adapted:
-                write_files(tmp / ADAPTER_DIR, lora.lora_adapter_files(self))
+    def _save_extras(self, directory: Path) -> None:
+        self.tokenizer.save_pretrained(str(directory / TOKENIZER_DIR))
 
     @classmethod
     def load(cls, directory: str | os.PathLike[str], **runtime_overrides: Any) -> GrootBackend:
@@ -363,20 +298,17 @@ class GrootBackend(RFMBackend):
         from fp2_adapters.groot.build import build_policy, load_lerobot_weights, read_lerobot_config
 
         d = Path(directory)
-        ckpt = read_checkpoint(d / FP2_DIR, expected_type=CHECKPOINT_TYPE)
         allowed = {"noise_seed", "use_bf16", "action_period_s"}
         if set(runtime_overrides) - allowed:
             raise ConfigError(
                 f"GrootBackend.load: {sorted(set(runtime_overrides) - allowed)} are fixed by checkpoint {d}; "
                 f"only {sorted(allowed)} can be overridden"
             )
+        config, fp2_config, stats = cls.read_fp2(d, runtime_overrides)
         try:
-            config = config_from_dict(
-                GrootBackendConfig, {**ckpt.config["backend"], **runtime_overrides}, where=f"{d}/{FP2_DIR}"
-            )
-            model_config, backbone_config = ckpt.config["model"], ckpt.config["backbone"]
-        except (ConfigError, KeyError) as e:
-            raise CheckpointError(f"GR00T checkpoint {d}: invalid fp2 config ({e})") from e
+            model_config, backbone_config = fp2_config["model"], fp2_config["backbone"]
+        except KeyError as e:
+            raise CheckpointError(f"GR00T checkpoint {d}: invalid fp2 config (missing {e})") from e
         lerobot_config = read_lerobot_config(d)
         lerobot_config.use_bf16 = config.use_bf16
         policy = build_policy(
@@ -387,13 +319,7 @@ class GrootBackend(RFMBackend):
             raise CheckpointError(f"GR00T checkpoint {d}: missing {TOKENIZER_DIR}/")
         tokenizer = AutoTokenizer.from_pretrained(str(d / TOKENIZER_DIR), local_files_only=True)
         backend = cls(config, policy, tokenizer, model_config, backbone_config, checkpoint_path=str(d))
-        try:
-            backend.codec.set_stats(**ckpt.state_dict)
-        except ValueError as e:
-            raise CheckpointError(f"GR00T checkpoint {d}: {e}") from e
-        adapter = ckpt.meta.get("adapter")
-        if adapter:
-            lora.load_lora_adapter(backend, d / adapter)
+        backend.set_codec_stats(stats, d)
         backend.eval()
         return backend
 

@@ -170,3 +170,24 @@ def fake_tcp_batch(
         batch["action"] = delta_to_pose(state, torch.cat((d_pos, d_rot), dim=-1), gripper)
         batch["action_is_pad"] = torch.zeros(b, h, dtype=torch.bool)
     return batch
+
+
+class CodecNormalization:
+    """Mixin for backends whose normalisation is a :class:`TcpDeltaCodec` in ``self.codec``: stage 1's
+    :meth:`fp2.backend.RFMBackend.fit_normalization` fits the codec (no wrench input)."""
+
+    codec: TcpDeltaCodec
+    fitted_stats: bool = True
+    """False while the codec holds no statistics from data (a checkpoint lerobot saved without ``fp2/``)."""
+
+    def fit_normalization(
+        self,
+        state: torch.Tensor,
+        action: torch.Tensor,
+        action_is_pad: torch.Tensor | None = None,
+        wrench: torch.Tensor | None = None,
+    ) -> dict[str, torch.Tensor]:
+        """Codec statistics from demos (``state (N, 8)``, ``action (N, H_a, 8)``); the wrench is unused."""
+        stats = self.codec.fit(state, action, action_is_pad)
+        self.fitted_stats = True
+        return stats

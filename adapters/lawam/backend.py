@@ -26,12 +26,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from fp2 import lora
-from fp2.backend import TCP_POSE_QUAT_GRIPPER, ActionLayout, Batch, RFMBackend, RFMOutput
+from fp2.backend import BackendInfo, Batch, RFMBackend, RFMOutput
 from fp2.checkpoint import CheckpointError, load_state_strict, read_checkpoint, write_checkpoint
 from fp2.config import ConfigError, config_from_dict, config_to_dict
 from fp2_adapters.groot import batch as batch_io
-from fp2_adapters.groot.tcp_codec import TcpDeltaCodec, fake_tcp_batch
+from fp2_adapters.groot.tcp_codec import CodecNormalization, TcpDeltaCodec, fake_tcp_batch
 from fp2_adapters.lawam.config import LawamConfig, tiny_config
 from fp2_adapters.lawam.encoder import FrozenVisualEncoder
 from fp2_adapters.lawam.model import LawamModel
@@ -39,12 +38,11 @@ from fp2_adapters.toy.tokenizer import HashedWordTokenizer
 
 CHECKPOINT_TYPE = "fp2.lawam"
 ENCODER_DIR = "encoder"
-ADAPTER_DIR = "adapter"
 LORA_TARGET_MODULES = ("to_q", "to_k", "to_v", "to_out", "ff_in", "ff_out")
 NEXT_PREFIX = "next_observation.images."
 
 
-class LawamBackend(RFMBackend):
+class LawamBackend(CodecNormalization, RFMBackend):
     """The LaWAM-style backend. Build it with :meth:`create`; ``module`` is the :class:`LawamModel` (or its
     peft wrapper)."""
 
@@ -56,7 +54,6 @@ class LawamBackend(RFMBackend):
         self.codec = TcpDeltaCodec(config.chunk_length)
         self._module: nn.Module = model
         self.checkpoint_path = checkpoint_path
-        """The local checkpoint this backend was loaded from (recorded as a LoRA adapter's base)."""
 
     @classmethod
     def create(
@@ -86,21 +83,15 @@ class LawamBackend(RFMBackend):
 
     # --- what the model is -----------------------------------------------------------------------
     @property
-    def module(self) -> nn.Module:
-        return self._module
-
-    @module.setter
-    def module(self, module: nn.Module) -> None:
-        if not isinstance(lora.unwrap(module), LawamModel):
-            raise TypeError(
-                f"LawamBackend.module: expected a LawamModel or its peft wrapper, got {type(module).__name__}"
-            )
-        self._module = module
-
-    @property
-    def model(self) -> LawamModel:
-        """The :class:`LawamModel` itself (inside the peft wrapper when LoRA-adapted)."""
-        return lora.unwrap(self._module)  # type: ignore[return-value]
+    def info(self) -> BackendInfo:
+        c = self.config
+        return BackendInfo(
+            c.d_model,
+            c.chunk_length,
+            c.action_period_s,
+            lora_targets=LORA_TARGET_MODULES,
+            cameras=tuple(c.cameras),
+        )
 
     @property
     def num_forward_calls(self) -> int:  # type: ignore[override]
@@ -108,50 +99,8 @@ class LawamBackend(RFMBackend):
         return self.model.num_forward_calls
 
     @property
-    def token_dim(self) -> int:
-        return self.config.d_model
-
-    @property
     def num_tokens(self) -> int:
         return self.config.num_tokens
-
-    @property
-    def chunk_length(self) -> int:
-        return self.config.chunk_length
-
-    @property
-    def action_period_s(self) -> float:
-        return self.config.action_period_s
-
-    @property
-    def action_layout(self) -> ActionLayout:
-        return TCP_POSE_QUAT_GRIPPER
-
-    @property
-    def lora_target_modules(self) -> tuple[str, ...]:
-        return LORA_TARGET_MODULES
-
-    @property
-    def camera_names(self) -> tuple[str, ...]:
-        return self.config.cameras
-
-    @property
-    def device(self) -> torch.device:
-        return next(self._module.parameters()).device
-
-    def to(self, device: str | torch.device) -> LawamBackend:
-        self._module.to(device)
-        return self
-
-    def fit_normalization(
-        self,
-        state: torch.Tensor,
-        action: torch.Tensor,
-        action_is_pad: torch.Tensor | None = None,
-        wrench: torch.Tensor | None = None,
-    ) -> dict[str, torch.Tensor]:
-        """Codec statistics from demos (``state (N, 8)``, ``action (N, H_a, 8)``); LaWAM takes no wrench."""
-        return self.codec.fit(state, action, action_is_pad)
 
     # --- inputs ----------------------------------------------------------------------------------
     def _camera_stack(self, batch: Batch, b: int, prefix: str) -> torch.Tensor:
@@ -264,11 +213,8 @@ class LawamBackend(RFMBackend):
     # --- persistence -----------------------------------------------------------------------------
     def save(self, directory: str | os.PathLike[str]) -> None:
         """Atomic fp2 checkpoint + ``encoder/`` (+ ``adapter/``), see the module docstring."""
-        adapted = lora.is_lora_wrapped(self._module)
         extra = {f"{ENCODER_DIR}/{k}": v for k, v in self.model.encoder.files().items()}
-        if adapted:
-            extra.update({f"{ADAPTER_DIR}/{k}": v for k, v in lora.lora_adapter_files(self).items()})
-        state = {k: v for k, v in lora.base_state_dict(self._module).items() if not k.startswith("encoder.")}
+        state = {k: v for k, v in self.model.state_dict().items() if not k.startswith("encoder.")}
         write_checkpoint(
             directory,
             type=CHECKPOINT_TYPE,
@@ -276,7 +222,6 @@ class LawamBackend(RFMBackend):
             state_dict=state,
             stats=self.codec.stats(),
             meta={
-                "adapter": ADAPTER_DIR if adapted else None,
                 "encoder": ENCODER_DIR,
                 "base_checkpoint": self.checkpoint_path,
             },
@@ -304,9 +249,6 @@ class LawamBackend(RFMBackend):
             backend.codec.set_stats(**ckpt.stats)
         except ValueError as e:
             raise CheckpointError(f"checkpoint {d}: {e}") from e
-        adapter = ckpt.meta.get("adapter")
-        if adapter:
-            lora.load_lora_adapter(backend, d / adapter)
         backend.eval()
         return backend
 

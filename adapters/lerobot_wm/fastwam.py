@@ -36,20 +36,17 @@ from unittest import mock
 import torch
 from torch import nn
 
-from fp2 import lora
-from fp2.atomic_io import write_files
-from fp2.backend import TCP_POSE_QUAT_GRIPPER, ActionLayout, Batch, RFMBackend, RFMOutput
-from fp2.checkpoint import CheckpointError, atomic_directory, read_checkpoint, write_checkpoint
-from fp2.config import ConfigError, config_from_dict, config_to_dict
+from fp2.backend import BackendInfo, Batch, RFMOutput
+from fp2.checkpoint import CheckpointError
+from fp2.config import ConfigError, config_from_dict
 from fp2_adapters.groot import batch as batch_io
 from fp2_adapters.groot.quiet import quiet_hf
 from fp2_adapters.groot.tcp_codec import MODEL_ACTION_DIM, TCP_STATE_DIM, TcpDeltaCodec, fake_tcp_batch
+from fp2_adapters.lerobot_policy import LerobotPolicyBackend
 from fp2_adapters.lerobot_wm.fastwam_config import FastwamBackendConfig, tiny_policy_kwargs
 from fp2_adapters.lerobot_wm.wan_frozen import WanFrozenParts
 
 CHECKPOINT_TYPE = "fp2.fastwam"
-FP2_DIR = "fp2"
-ADAPTER_DIR = "adapter"
 LORA_TARGET_MODULES = ("q", "k", "v")
 _IMAGE_PREFIX = "observation.images."
 # FastWAM wraps attention in torch.amp.autocast("cuda", …), which warns on CPU-only machines.
@@ -103,11 +100,14 @@ def _build_policy(pcfg: Any, parts: WanFrozenParts, *, skip_init: bool = False) 
         return FastWAMPolicy(pcfg).eval()
 
 
-class FastwamBackend(RFMBackend):
+class FastwamBackend(LerobotPolicyBackend):
     """FastWAM (lerobot) as an FP2 backend. Build it with :meth:`create`; ``module`` is the ``FastWAMPolicy``
     (or its peft wrapper)."""
 
     name = "fastwam"
+    checkpoint_type = CHECKPOINT_TYPE
+    policy_type = "fastwam"
+    config_class = FastwamBackendConfig
 
     def __init__(
         self,
@@ -119,7 +119,6 @@ class FastwamBackend(RFMBackend):
     ) -> None:
         self.config = config
         self.checkpoint_path = checkpoint_path
-        """The local checkpoint this backend was loaded from (recorded as a LoRA adapter's base)."""
         self.owns_frozen = owns_frozen
         self._module: nn.Module = policy
         self._prefill_passes = 0
@@ -182,26 +181,8 @@ class FastwamBackend(RFMBackend):
         return cls(config, policy, owns_frozen=True)
 
     # --- what the model is -----------------------------------------------------------------------
-    @property
-    def module(self) -> nn.Module:
-        return self._module
-
-    @module.setter
-    def module(self, module: nn.Module) -> None:
-        from lerobot.policies.fastwam.modeling_fastwam import FastWAMPolicy
-
-        if not isinstance(lora.unwrap(module), FastWAMPolicy):
-            raise TypeError(
-                "FastwamBackend.module: expected a FastWAMPolicy or its peft wrapper, "
-                f"got {type(module).__name__}"
-            )
-        self._module = module
+    def _module_changed(self) -> None:
         self._hook_last_layer()
-
-    @property
-    def policy(self) -> Any:
-        """lerobot's ``FastWAMPolicy`` (inside the peft wrapper when LoRA-adapted)."""
-        return lora.unwrap(self._module)
 
     def _hook_last_layer(self) -> None:
         layer = self.policy.model.mot.layers[-1]
@@ -227,8 +208,18 @@ class FastwamBackend(RFMBackend):
         return WanFrozenParts(model.vae.vae, model.text_encoder.model, model.tokenizer.tokenizer)
 
     @property
-    def token_dim(self) -> int:
-        return int(self.policy.config.video_dit_config["hidden_dim"])
+    def info(self) -> BackendInfo:
+        pcfg = self.policy.config
+        period = self.config.action_period_s
+        return BackendInfo(
+            token_dim=int(pcfg.video_dit_config["hidden_dim"]),
+            chunk_length=int(pcfg.action_horizon),
+            action_period_s=period,
+            lora_targets=LORA_TARGET_MODULES,
+            # FastWAM's width-concatenation order (sorted keys, as lerobot stacks them)
+            cameras=tuple(key[len(_IMAGE_PREFIX) :] for key in sorted(pcfg.image_features)),
+            training_clip_offsets_s=tuple(k * period for k in range(pcfg.model_video_frames)),
+        )
 
     @property
     def num_tokens(self) -> int:
@@ -237,47 +228,6 @@ class FastwamBackend(RFMBackend):
         h, w = pcfg.image_size
         p = pcfg.video_dit_config["patch_size"]
         return (h // 16 // p[1]) * (w // 16 // p[2])
-
-    @property
-    def chunk_length(self) -> int:
-        return int(self.policy.config.action_horizon)
-
-    @property
-    def action_period_s(self) -> float:
-        return self.config.action_period_s
-
-    @property
-    def training_clip_offsets_s(self) -> tuple[float, ...]:
-        """The ``model_video_frames`` current and future frames one training sample needs."""
-        return tuple(k * self.action_period_s for k in range(self.policy.config.model_video_frames))
-
-    @property
-    def action_layout(self) -> ActionLayout:
-        return TCP_POSE_QUAT_GRIPPER
-
-    @property
-    def lora_target_modules(self) -> tuple[str, ...]:
-        return LORA_TARGET_MODULES
-
-    @property
-    def camera_names(self) -> tuple[str, ...]:
-        """Cameras in FastWAM's width-concatenation order (sorted keys, as lerobot stacks them)."""
-        keys = sorted(self.policy.config.image_features)
-        return tuple(key[len(_IMAGE_PREFIX) :] for key in keys)
-
-    @property
-    def device(self) -> torch.device:
-        return next(self._module.parameters()).device
-
-    def fit_normalization(
-        self,
-        state: torch.Tensor,
-        action: torch.Tensor,
-        action_is_pad: torch.Tensor | None = None,
-        wrench: torch.Tensor | None = None,
-    ) -> dict[str, torch.Tensor]:
-        """Codec statistics from demos (``state (N, 8)``, ``action (N, H_a, 8)``); no wrench input."""
-        return self.codec.fit(state, action, action_is_pad)
 
     # --- running it ------------------------------------------------------------------------------
     def _sample(self, batch: Batch, *, clips: bool) -> tuple[dict[str, Any], torch.Tensor]:
@@ -368,68 +318,44 @@ class FastwamBackend(RFMBackend):
         )
 
     # --- persistence -----------------------------------------------------------------------------
-    def save(self, directory: str | os.PathLike[str]) -> None:
-        """Atomically write lerobot's layout + ``fp2/`` (+ frozen modules when bundled, + ``adapter/``)."""
-        from fp2_adapters.groot.build import write_lerobot_layout
+    def _bundles_frozen(self) -> bool:
+        return self.owns_frozen or self.config.bundle_frozen
+
+    def _fp2_meta(self) -> dict[str, Any]:
+        return {"frozen": "bundled" if self._bundles_frozen() else self.config.frozen_path}
+
+    def _save_extras(self, directory: Path) -> None:
         from fp2_adapters.lerobot_wm.wan_frozen import save_parts
 
-        target = Path(directory)
-        with atomic_directory(target) as tmp:
-            adapted = lora.is_lora_wrapped(self._module)
-            bundle = self.owns_frozen or self.config.bundle_frozen
-            write_lerobot_layout(tmp, self.policy.config, lora.base_state_dict(self._module))
-            if bundle:
-                save_parts(self.parts, tmp)
-            write_checkpoint(
-                tmp / FP2_DIR,
-                type=CHECKPOINT_TYPE,
-                config={"backend": config_to_dict(self.config)},
-                state_dict=self.codec.stats(),
-                meta={
-                    "adapter": ADAPTER_DIR if adapted else None,
-                    "base_checkpoint": self.checkpoint_path,
-                    "frozen": "bundled" if bundle else self.config.frozen_path,
-                },
-            )
-            if adapted:
-                write_files(tmp / ADAPTER_DIR, lora.lora_adapter_files(self))
+        if self._bundles_frozen():
+            save_parts(self.parts, directory)
 
     @classmethod
     def load(cls, directory: str | os.PathLike[str], **config_overrides: Any) -> FastwamBackend:
         """Rebuild from :meth:`save`'s directory offline; frozen modules from the checkpoint if bundled, else
-        from ``frozen_path``."""
+        from ``frozen_path``, else from lerobot's ``model_id`` when it is a local directory."""
         from fp2_adapters.groot.build import load_lerobot_weights, read_lerobot_config
         from fp2_adapters.lerobot_wm.wan_frozen import has_parts, load_parts, torch_dtype
 
         d = Path(directory)
-        ckpt = read_checkpoint(d / FP2_DIR, expected_type=CHECKPOINT_TYPE)
-        try:
-            config = config_from_dict(
-                FastwamBackendConfig, {**ckpt.config["backend"], **config_overrides}, where=f"{d}/{FP2_DIR}"
-            )
-        except (ConfigError, KeyError) as e:
-            raise CheckpointError(f"FastWAM checkpoint {d}: invalid fp2 config ({e})") from e
+        config, _, stats = cls.read_fp2(d, config_overrides)
         pcfg = read_lerobot_config(d, "fastwam")
         if not torch.cuda.is_available():
             pcfg.device = "cpu"
         bundled = has_parts(d)
-        frozen_dir = d if bundled else config.frozen_path
+        # A checkpoint lerobot saved names its Wan2.2 directory in model_id (a hub id or a local path).
+        frozen_dir = d if bundled else (config.frozen_path or pcfg.model_id)
         if not has_parts(frozen_dir):
             raise CheckpointError(
-                f"FastWAM checkpoint {d}: no bundled vae/, text_encoder/, tokenizer/, and frozen_path="
-                f"{config.frozen_path!r} is not a local directory with them (the hub is never used)"
+                f"FastWAM checkpoint {d}: no bundled vae/, text_encoder/, tokenizer/, and neither "
+                f"frozen_path={config.frozen_path!r} nor lerobot's model_id={pcfg.model_id!r} is a local "
+                "directory with them (the hub is never used)"
             )
         parts = load_parts(frozen_dir, torch_dtype(pcfg.torch_dtype))
         policy = _build_policy(pcfg, parts, skip_init=True)
         load_lerobot_weights(policy, d)
         backend = cls(config, policy, checkpoint_path=str(d), owns_frozen=bundled)
-        try:
-            backend.codec.set_stats(**ckpt.state_dict)
-        except ValueError as e:
-            raise CheckpointError(f"FastWAM checkpoint {d}: {e}") from e
-        adapter = ckpt.meta.get("adapter")
-        if adapter:
-            lora.load_lora_adapter(backend, d / adapter)
+        backend.set_codec_stats(stats, d)
         backend.eval()
         return backend
 

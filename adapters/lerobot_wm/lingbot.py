@@ -39,15 +39,14 @@ from typing import Any
 import torch
 from torch import nn
 
-from fp2 import lora
-from fp2.atomic_io import write_files
-from fp2.backend import TCP_POSE_QUAT_GRIPPER, ActionLayout, Batch, RFMBackend, RFMOutput
-from fp2.checkpoint import CheckpointError, atomic_directory, read_checkpoint, write_checkpoint
-from fp2.config import ConfigError, config_from_dict, config_to_dict
+from fp2.backend import BackendInfo, Batch, RFMOutput
+from fp2.checkpoint import CheckpointError
+from fp2.config import ConfigError, config_from_dict
 from fp2_adapters.groot import batch as batch_io
 from fp2_adapters.groot.backend import seeded
 from fp2_adapters.groot.quiet import quiet_hf
 from fp2_adapters.groot.tcp_codec import MODEL_ACTION_DIM, TcpDeltaCodec, fake_tcp_batch
+from fp2_adapters.lerobot_policy import LerobotPolicyBackend
 from fp2_adapters.lerobot_wm.lingbot_config import (
     TEXT_TOKENS_FOR_TRAINING,
     LingbotBackendConfig,
@@ -55,8 +54,6 @@ from fp2_adapters.lerobot_wm.lingbot_config import (
 )
 
 CHECKPOINT_TYPE = "fp2.lingbot_va"
-FP2_DIR = "fp2"
-ADAPTER_DIR = "adapter"
 LORA_TARGET_MODULES = ("to_q", "to_k", "to_v")
 _IMAGE_PREFIX = "observation.images."
 
@@ -67,11 +64,14 @@ def _policy_class() -> Any:
     return LingBotVAPolicy
 
 
-class LingbotBackend(RFMBackend):
+class LingbotBackend(LerobotPolicyBackend):
     """LingBot-VA (lerobot) as an FP2 backend. Build it with :meth:`create`; ``module`` is the
     ``LingBotVAPolicy`` (or its peft wrapper)."""
 
     name = "lingbot_va"
+    checkpoint_type = CHECKPOINT_TYPE
+    policy_type = "lingbot_va"
+    config_class = LingbotBackendConfig
 
     def __init__(
         self,
@@ -83,7 +83,6 @@ class LingbotBackend(RFMBackend):
     ) -> None:
         self.config = config
         self.checkpoint_path = checkpoint_path
-        """The local checkpoint this backend was loaded from (recorded as a LoRA adapter's base)."""
         self.owns_frozen = owns_frozen
         """True when the frozen VAE/text encoder were built or loaded from a checkpoint (saved with it)."""
         self._module: nn.Module = policy
@@ -156,24 +155,8 @@ class LingbotBackend(RFMBackend):
         return cls(config, policy.eval(), owns_frozen=True)
 
     # --- what the model is -----------------------------------------------------------------------
-    @property
-    def module(self) -> nn.Module:
-        return self._module
-
-    @module.setter
-    def module(self, module: nn.Module) -> None:
-        if not isinstance(lora.unwrap(module), _policy_class()):
-            raise TypeError(
-                "LingbotBackend.module: expected a LingBotVAPolicy or its peft wrapper, "
-                f"got {type(module).__name__}"
-            )
-        self._module = module
+    def _module_changed(self) -> None:
         self._hook_transformer()
-
-    @property
-    def policy(self) -> Any:
-        """lerobot's ``LingBotVAPolicy`` (inside the peft wrapper when LoRA-adapted)."""
-        return lora.unwrap(self._module)
 
     def _hook_transformer(self) -> None:
         transformer = self.policy.transformer
@@ -199,9 +182,17 @@ class LingbotBackend(RFMBackend):
         return self._transformer_calls
 
     @property
-    def token_dim(self) -> int:
+    def info(self) -> BackendInfo:
         pcfg = self.policy.config
-        return pcfg.num_attention_heads * pcfg.attention_head_dim
+        frames = 4 * pcfg.frame_chunk_size - 3  # a training clip: 4f − 3 frames for f latent frames
+        return BackendInfo(
+            token_dim=pcfg.num_attention_heads * pcfg.attention_head_dim,
+            chunk_length=(pcfg.frame_chunk_size - 1) * pcfg.action_per_frame,
+            action_period_s=self.config.action_period_s,
+            lora_targets=LORA_TARGET_MODULES,
+            cameras=tuple(key[len(_IMAGE_PREFIX) :] for key in pcfg.obs_cam_keys),
+            training_clip_offsets_s=tuple(k * self.config.action_period_s for k in range(frames)),
+        )
 
     @property
     def num_tokens(self) -> int:
@@ -210,48 +201,6 @@ class LingbotBackend(RFMBackend):
         h, w = self.policy._latent_hw
         p = pcfg.patch_size
         return pcfg.frame_chunk_size * (h // p[1]) * (w // p[2]) // p[0]
-
-    @property
-    def chunk_length(self) -> int:
-        pcfg = self.policy.config
-        return (pcfg.frame_chunk_size - 1) * pcfg.action_per_frame
-
-    @property
-    def action_period_s(self) -> float:
-        return self.config.action_period_s
-
-    @property
-    def training_clip_offsets_s(self) -> tuple[float, ...]:
-        """The current and future frames one training sample needs: 4f − 3 frames for f latent frames."""
-        frames = 4 * self.policy.config.frame_chunk_size - 3
-        return tuple(k * self.action_period_s for k in range(frames))
-
-    @property
-    def action_layout(self) -> ActionLayout:
-        return TCP_POSE_QUAT_GRIPPER
-
-    @property
-    def lora_target_modules(self) -> tuple[str, ...]:
-        return LORA_TARGET_MODULES
-
-    @property
-    def camera_names(self) -> tuple[str, ...]:
-        return tuple(key[len(_IMAGE_PREFIX) :] for key in self.policy.config.obs_cam_keys)
-
-    @property
-    def device(self) -> torch.device:
-        return next(self._module.parameters()).device
-
-    # --- normalisation ---------------------------------------------------------------------------
-    def fit_normalization(
-        self,
-        state: torch.Tensor,
-        action: torch.Tensor,
-        action_is_pad: torch.Tensor | None = None,
-        wrench: torch.Tensor | None = None,
-    ) -> dict[str, torch.Tensor]:
-        """Codec statistics from demos (``state (N, 8)``, ``action (N, H_a, 8)``); no wrench input."""
-        return self.codec.fit(state, action, action_is_pad)
 
     # --- inputs ----------------------------------------------------------------------------------
     def _images(self, batch: Batch, b: int, *, clips: bool) -> dict[str, torch.Tensor]:
@@ -409,32 +358,18 @@ class LingbotBackend(RFMBackend):
         )
 
     # --- persistence -----------------------------------------------------------------------------
-    def save(self, directory: str | os.PathLike[str]) -> None:
-        """Atomically write lerobot's layout + ``fp2/`` (+ frozen modules when bundled, + ``adapter/``)."""
-        from fp2_adapters.groot.build import write_lerobot_layout
+    def _bundles_frozen(self) -> bool:
+        return self.owns_frozen or self.config.bundle_frozen
+
+    def _fp2_meta(self) -> dict[str, Any]:
+        return {"frozen": "bundled" if self._bundles_frozen() else self.policy.config.wan_pretrained_path}
+
+    def _save_extras(self, directory: Path) -> None:
         from fp2_adapters.lerobot_wm.wan_frozen import lingbot_parts, save_parts
 
-        target = Path(directory)
-        with atomic_directory(target) as tmp:
-            adapted = lora.is_lora_wrapped(self._module)
-            bundle = self.owns_frozen or self.config.bundle_frozen
-            write_lerobot_layout(tmp, self.policy.config, lora.base_state_dict(self._module))
-            if bundle:
-                self.policy._ensure_frozen_modules()
-                save_parts(lingbot_parts(self.policy._frozen), tmp)
-            write_checkpoint(
-                tmp / FP2_DIR,
-                type=CHECKPOINT_TYPE,
-                config={"backend": config_to_dict(self.config)},
-                state_dict=self.codec.stats(),
-                meta={
-                    "adapter": ADAPTER_DIR if adapted else None,
-                    "base_checkpoint": self.checkpoint_path,
-                    "frozen": "bundled" if bundle else self.policy.config.wan_pretrained_path,
-                },
-            )
-            if adapted:
-                write_files(tmp / ADAPTER_DIR, lora.lora_adapter_files(self))
+        if self._bundles_frozen():
+            self.policy._ensure_frozen_modules()
+            save_parts(lingbot_parts(self.policy._frozen), directory)
 
     @classmethod
     def load(cls, directory: str | os.PathLike[str], **config_overrides: Any) -> LingbotBackend:
@@ -446,13 +381,7 @@ class LingbotBackend(RFMBackend):
         from fp2_adapters.lerobot_wm.wan_frozen import has_parts, lingbot_frozen, load_parts, torch_dtype
 
         d = Path(directory)
-        ckpt = read_checkpoint(d / FP2_DIR, expected_type=CHECKPOINT_TYPE)
-        try:
-            config = config_from_dict(
-                LingbotBackendConfig, {**ckpt.config["backend"], **config_overrides}, where=f"{d}/{FP2_DIR}"
-            )
-        except (ConfigError, KeyError) as e:
-            raise CheckpointError(f"LingBot-VA checkpoint {d}: invalid fp2 config ({e})") from e
+        config, _, stats = cls.read_fp2(d, config_overrides)
         pcfg = read_lerobot_config(d, "lingbot_va")
         if not torch.cuda.is_available():
             pcfg.device = "cpu"
@@ -470,13 +399,7 @@ class LingbotBackend(RFMBackend):
             )
         policy._frozen = lingbot_frozen(load_parts(frozen_dir, torch_dtype(pcfg.dtype)), pcfg)
         backend = cls(config, policy.eval(), checkpoint_path=str(d), owns_frozen=bundled)
-        try:
-            backend.codec.set_stats(**ckpt.state_dict)
-        except ValueError as e:
-            raise CheckpointError(f"LingBot-VA checkpoint {d}: {e}") from e
-        adapter = ckpt.meta.get("adapter")
-        if adapter:
-            lora.load_lora_adapter(backend, d / adapter)
+        backend.set_codec_stats(stats, d)
         backend.eval()
         return backend
 

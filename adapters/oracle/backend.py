@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from fp2.backend import TCP_POSE_QUAT_GRIPPER, ActionLayout, BackendCapabilityError, RFMBackend, RFMOutput
+from fp2.backend import BackendCapabilityError, BackendInfo, RFMBackend, RFMOutput
 from fp2.checkpoint import CheckpointError, load_state_strict, read_checkpoint, write_checkpoint
 from fp2.config import ConfigError, config_from_dict, config_to_dict
 
@@ -127,36 +127,9 @@ class OracleBackend(RFMBackend):
 
     # --- what it is --------------------------------------------------------------------------
     @property
-    def module(self) -> nn.Module:
-        return self._module
-
-    @module.setter
-    def module(self, value: nn.Module) -> None:
-        self._module = value
-
-    @property
-    def token_dim(self) -> int:
-        return self.config.token_dim
-
-    @property
-    def chunk_length(self) -> int:
-        return self.config.chunk_length
-
-    @property
-    def action_period_s(self) -> float:
-        return self.config.action_period_s
-
-    @property
-    def action_layout(self) -> ActionLayout:
-        return TCP_POSE_QUAT_GRIPPER
-
-    @property
-    def lora_target_modules(self) -> tuple[str, ...]:
-        return ()
-
-    @property
-    def camera_names(self) -> tuple[str, ...]:
-        return self.config.cameras
+    def info(self) -> BackendInfo:
+        c = self.config
+        return BackendInfo(c.token_dim, c.chunk_length, c.action_period_s, cameras=tuple(c.cameras))
 
     # --- running it --------------------------------------------------------------------------
     def _plan_chunk(self, batch: Any, b: int) -> tuple[torch.Tensor, torch.Tensor]:

@@ -23,7 +23,7 @@ from torch import nn
 
 import fp2
 from fp2 import lora
-from fp2.backend import TCP_POSE_QUAT_GRIPPER, ActionLayout, Batch, RFMBackend, RFMOutput
+from fp2.backend import BackendInfo, Batch, RFMBackend, RFMOutput
 from fp2.checkpoint import CheckpointError
 from fp2.config import ConfigError, config_from_dict, config_to_dict
 from fp2_adapters.pi import lerobot_checkpoint as ckpt
@@ -90,7 +90,6 @@ class PiBackend(RFMBackend):
         """lerobot's input pipeline (normalise, prompt, tokenise); see :mod:`fp2_adapters.pi.processing`."""
         self.postprocessor = postprocessor
         self.checkpoint_path = checkpoint_path
-        """The local checkpoint this backend was loaded from (recorded as a LoRA adapter's base)."""
         self._module: nn.Module = policy
         self._capture = PrefixCapture(policy.model)
         embedding_rows = self.policy.model.paligemma_with_expert.paligemma.config.text_config.vocab_size
@@ -153,32 +152,26 @@ class PiBackend(RFMBackend):
         return cls(config, policy, tokenizer, pre, post).eval()
 
     # --- what the model is -------------------------------------------------------------------
-    @property
-    def module(self) -> nn.Module:
-        return self._module
-
-    @module.setter
-    def module(self, module: nn.Module) -> None:
-        inner = lora.unwrap(module)
-        _, policy_cls = ckpt.policy_classes(self.variant)
-        if not isinstance(inner, policy_cls):
-            raise TypeError(
-                f"{type(self).__name__}.module: expected a {policy_cls.__name__} or its peft wrapper, "
-                f"got {type(module).__name__}"
-            )
-        if inner is not self.policy:
+    def _module_changed(self) -> None:
+        if self._capture.model is not self.policy.model:
             self._capture.close()
-            self._capture = PrefixCapture(inner.model)
-        self._module = module
+            self._capture = PrefixCapture(self.policy.model)
 
     @property
     def policy(self) -> Any:
         """The lerobot ``PI0Policy`` / ``PI05Policy`` (inside the peft wrapper when LoRA-adapted)."""
-        return lora.unwrap(self._module)
+        return self.model
 
     @property
-    def token_dim(self) -> int:
-        return int(self.policy.model.paligemma_with_expert.paligemma.config.text_config.hidden_size)
+    def info(self) -> BackendInfo:
+        return BackendInfo(
+            token_dim=int(self.policy.model.paligemma_with_expert.paligemma.config.text_config.hidden_size),
+            # H_a = lerobot's n_action_steps (the executed part of the chunk_size prediction)
+            chunk_length=int(self.policy.config.n_action_steps),
+            action_period_s=self.config.action_period_s,
+            lora_targets=self._lora_targets(),
+            cameras=tuple(self.config.cameras),
+        )
 
     @property
     def action_latent_dim(self) -> int:
@@ -191,21 +184,7 @@ class PiBackend(RFMBackend):
         patches = (vision.image_size // vision.patch_size) ** 2
         return len(self.policy.config.image_features) * patches + self.policy.config.tokenizer_max_length
 
-    @property
-    def chunk_length(self) -> int:
-        """H_a = lerobot's ``n_action_steps`` (the executed part of the ``chunk_size`` prediction)."""
-        return int(self.policy.config.n_action_steps)
-
-    @property
-    def action_period_s(self) -> float:
-        return self.config.action_period_s
-
-    @property
-    def action_layout(self) -> ActionLayout:
-        return TCP_POSE_QUAT_GRIPPER
-
-    @property
-    def lora_target_modules(self) -> tuple[str, ...]:
+    def _lora_targets(self) -> tuple[str, ...]:
         """Every attention and MLP linear of both Gemmas (PaliGemma LM + action expert), not SigLIP, and
         the flow-matching projections (what lerobot's own peft defaults adapt).
 
@@ -223,17 +202,9 @@ class PiBackend(RFMBackend):
         return qkv + shared + _VARIANT_PROJECTIONS[self.variant]
 
     @property
-    def camera_names(self) -> tuple[str, ...]:
-        return self.config.cameras
-
-    @property
     def num_forward_calls(self) -> int:  # type: ignore[override]
         """VLM (backbone) passes so far: one per :meth:`infer`, one per :meth:`training_loss`."""
         return self._capture.num_vlm_passes
-
-    @property
-    def device(self) -> torch.device:
-        return next(self._module.parameters()).device
 
     # --- normalisation -----------------------------------------------------------------------
     def normalization_stats(self) -> dict[str, dict[str, torch.Tensor]]:
@@ -247,10 +218,21 @@ class PiBackend(RFMBackend):
         self.preprocessor = processing.replace_stats(self.preprocessor, stats)
         self.postprocessor = processing.replace_stats(self.postprocessor, stats)
 
+    @property
+    def needs_normalization(self) -> bool:
+        """True while the pre-processor has no statistics (identity), e.g. a lerobot checkpoint without
+        saved processors or one loaded with ``fresh_stats=True``."""
+        return not self.normalization_stats()
+
     def fit_normalization(
-        self, state: torch.Tensor, action: torch.Tensor, action_is_pad: torch.Tensor | None = None
+        self,
+        state: torch.Tensor,
+        action: torch.Tensor,
+        action_is_pad: torch.Tensor | None = None,
+        wrench: torch.Tensor | None = None,
     ) -> dict[str, dict[str, torch.Tensor]]:
-        """Set the statistics from data: ``state (N, 8)``, ``action (N, H, 8)`` (padded steps excluded)."""
+        """Set the statistics from data: ``state (N, 8)``, ``action (N, H, 8)`` (padded steps excluded);
+        π takes no wrench."""
         check_pose("fit_normalization: state", state, 2)
         check_pose("fit_normalization: action", action, 3)
         steps = action.reshape(-1, POSE_DIM)
@@ -365,8 +347,7 @@ class PiBackend(RFMBackend):
     # --- persistence -------------------------------------------------------------------------
     def save(self, directory: str | os.PathLike[str]) -> None:
         """Atomically write lerobot's ``save_pretrained`` layout (config.json + model.safetensors + the
-        processors) plus ``tokenizer/``, ``adapter/`` (peft, when LoRA-adapted) and ``fp2_backend.json``."""
-        adapted = lora.is_lora_wrapped(self._module)
+        processors) plus ``tokenizer/`` and ``fp2_backend.json`` (the core adds ``adapter/``)."""
         meta = {
             "format": ckpt.META_FORMAT,
             "fp2_version": fp2.__version__,
@@ -374,16 +355,14 @@ class PiBackend(RFMBackend):
             "config": config_to_dict(self.config),
             "action_layout": list(self.action_layout.names),
             "tokenizer": ckpt.TOKENIZER_DIR,
-            "adapter": ckpt.ADAPTER_DIR if adapted else None,
             "base_checkpoint": self.checkpoint_path,
         }
         ckpt.write_directory(
             Path(directory),
             policy=self.policy,
-            state_dict=lora.base_state_dict(self._module),
+            state_dict=self.policy.state_dict(),
             processors=(self.preprocessor, self.postprocessor),
             tokenizer=self.tokenizer,
-            adapter_files=lora.lora_adapter_files(self) if adapted else {},
             meta=meta,
         )
 
@@ -404,7 +383,9 @@ class PiBackend(RFMBackend):
         statistics come from lerobot's saved processors when present (else identity, with a warning);
         ``fresh_stats=True`` ignores them (a base checkpoint whose statistics are not for 8-D TCP data,
         before :meth:`fit_normalization` on the user's demonstrations).
-        A peft adapter is attached from ``adapter`` or ``<dir>/adapter``. ``overrides`` as in :meth:`create`.
+        A peft adapter is attached from ``adapter`` or ``<dir>/adapter``. ``overrides`` as in :meth:`create`,
+        plus ``architecture``: a :class:`TinyPiArchitecture` for a checkpoint without ``fp2_backend.json``
+        whose sizes lerobot's config cannot name (FP2's tiny test model saved with lerobot's own API).
         """
         if not cls.variant:  # PiBackend.load: the checkpoint's config.json says which
             kind = ckpt.check_layout(Path(directory), None)["type"]
@@ -430,16 +411,20 @@ class PiBackend(RFMBackend):
                 f"checkpoint {d}: written by backend {meta.get('backend')!r}, not {cls.variant!r}"
             )
         base = ckpt.read_policy_config(d, cls.variant)
+        architecture = overrides.pop("architecture", None)
         fp2_side, policy_side = _split_overrides(overrides)
+        if meta is not None and architecture is not None:
+            raise ConfigError(
+                f"{cls.variant} backend: checkpoint {d} fixes the architecture in {ckpt.META_FILE}"
+            )
         if meta is not None:
             try:
                 config = config_from_dict(PiBackendConfig, meta["config"], where=f"{d}/{ckpt.META_FILE}")
             except (ConfigError, KeyError) as e:
                 raise CheckpointError(f"checkpoint {d}: bad {ckpt.META_FILE}: {e}") from e
         else:
-            config = PiBackendConfig(
-                variant=cls.variant, cameras=ckpt.cameras_of(base) or PiBackendConfig.cameras
-            )
+            cameras = ckpt.cameras_of(base) or PiBackendConfig.cameras
+            config = PiBackendConfig(variant=cls.variant, cameras=cameras, tiny=architecture)
         config = dataclasses.replace(config, **fp2_side)
         tokenizer = processing.load_tokenizer(processing.find_tokenizer_dir(d, tokenizer_dir))
         policy_config = ckpt.make_policy_config(config, base, policy_side)
@@ -465,13 +450,8 @@ class PiBackend(RFMBackend):
                 )
             pre, post = processing.build_processors(cls.variant, policy.config, tokenizer)
         backend = cls(config, policy, tokenizer, pre, post, checkpoint_path=str(d.resolve()))
-        adapter_dir = Path(adapter) if adapter is not None else d / ckpt.ADAPTER_DIR
-        if (
-            adapter is not None
-            or (meta or {}).get("adapter")
-            or (adapter_dir / lora.ADAPTER_CONFIG_FILE).is_file()
-        ):
-            lora.load_lora_adapter(backend, adapter_dir)
+        if adapter is not None:  # else the core attaches <dir>/adapter/ when there is one
+            lora.load_lora_adapter(backend, adapter)
         return backend.eval()
 
 

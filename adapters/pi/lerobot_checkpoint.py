@@ -7,7 +7,7 @@ A backend directory is a lerobot policy directory plus FP2's additions::
     policy_preprocessor.json  + policy_preprocessor_step_*_normalizer_processor.safetensors
     policy_postprocessor.json + policy_postprocessor_step_*_unnormalizer_processor.safetensors
     tokenizer/                       the tokenizer (tokenizer.json, tokenizer_config.json, …)
-    adapter/                         optional peft LoRA adapter (adapter_config.json + weights)
+    adapter/                         optional peft LoRA adapter (written by the core, fp2.lora)
     fp2_backend.json                 FP2 metadata: backend name, PiBackendConfig, action layout, subfolders
 
 lerobot's own ``PI0Policy.from_pretrained`` is not used for loading: it returns a randomly initialised
@@ -27,7 +27,6 @@ from typing import Any
 
 import torch
 
-from fp2.atomic_io import write_files
 from fp2.checkpoint import CheckpointError, atomic_directory, load_state_strict
 from fp2.config import ConfigError
 from fp2_adapters.pi.action_space import IMAGE_PREFIX, policy_features
@@ -38,7 +37,6 @@ CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
 META_FILE = "fp2_backend.json"
 META_FORMAT = "fp2.pi_backend"
-ADAPTER_DIR = "adapter"
 TOKENIZER_DIR = "tokenizer"
 _FP2_OWNED = ("input_features", "output_features", "type", "device")
 
@@ -185,17 +183,15 @@ def write_directory(
     state_dict: dict[str, torch.Tensor],
     processors: tuple[Any, ...],
     tokenizer: Any,
-    adapter_files: dict[str, bytes],
     meta: dict[str, Any],
 ) -> None:
     """Atomically write the layout above: lerobot's own ``save_pretrained`` for the policy (with
-    ``state_dict``, the base weights) and its processors, the tokenizer's, the peft adapter's files."""
+    ``state_dict``, the base weights) and its processors, the tokenizer's (the core adds the adapter)."""
     with atomic_directory(target) as tmp:
         policy.save_pretrained(tmp, state_dict=state_dict)
         for pipeline in processors:
             pipeline.save_pretrained(tmp)
         tokenizer.save_pretrained(str(tmp / TOKENIZER_DIR))
-        write_files(tmp / ADAPTER_DIR, adapter_files)
         (tmp / META_FILE).write_text(json.dumps(meta, indent=2))
 
 

@@ -2,7 +2,8 @@
 
 One :meth:`ToyBackend.infer` call runs the backbone once and returns the chunk, the contextual tokens
 with their mask and the action latent. Checkpoints use :mod:`fp2.checkpoint` (type ``fp2.toy_rfm``);
-a LoRA-adapted backend additionally stores its adapter in peft's format under ``<dir>/adapter``.
+a LoRA-adapted backend additionally stores its adapter in peft's format under ``<dir>/adapter`` (the core's
+:func:`fp2.lora.persist_lora` does that).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from fp2 import lora
-from fp2.backend import TCP_POSE_QUAT_GRIPPER, ActionLayout, Batch, RFMBackend, RFMOutput
+from fp2.backend import BackendInfo, Batch, RFMBackend, RFMOutput
 from fp2.checkpoint import CheckpointError, load_state_strict, read_checkpoint, write_checkpoint
 from fp2.config import ConfigError, config_from_dict, config_to_dict
 from fp2_adapters.toy.config import ToyRFMConfig, tiny_config
@@ -26,7 +27,6 @@ from fp2_adapters.toy.pose_delta import compute_normalization, delta_to_pose
 from fp2_adapters.toy.tokenizer import HashedWordTokenizer
 
 CHECKPOINT_TYPE = "fp2.toy_rfm"
-ADAPTER_DIR = "adapter"
 LORA_TARGET_MODULES = ("q_proj", "k_proj", "v_proj", "o_proj", "fc1", "fc2")
 _FAKE_TASKS = ("insert the peg", "flip the box", "wipe the curve", "insert the ev charger")
 
@@ -47,7 +47,6 @@ class ToyBackend(RFMBackend):
         self.tokenizer = HashedWordTokenizer(config.vocab_size, config.max_instruction_tokens)
         self._module: nn.Module = model if model is not None else ToyVLA(config)
         self.checkpoint_path = checkpoint_path
-        """The local checkpoint this backend was loaded from (recorded as a LoRA adapter's base)."""
 
     @classmethod
     def create(
@@ -71,62 +70,29 @@ class ToyBackend(RFMBackend):
 
     # --- what the model is -------------------------------------------------------------------
     @property
-    def module(self) -> nn.Module:
-        return self._module
-
-    @module.setter
-    def module(self, module: nn.Module) -> None:
-        if not isinstance(lora.unwrap(module), ToyVLA):
-            raise TypeError(
-                f"ToyBackend.module: expected a ToyVLA or its peft wrapper, got {type(module).__name__}"
-            )
-        self._module = module
+    def info(self) -> BackendInfo:
+        c = self.config
+        return BackendInfo(
+            token_dim=c.d_model,
+            chunk_length=c.chunk_length,
+            action_period_s=c.action_period_s,
+            lora_targets=LORA_TARGET_MODULES,
+            cameras=tuple(c.cameras),
+        )
 
     @property
     def vla(self) -> ToyVLA:
         """The ToyVLA itself (inside the peft wrapper when LoRA-adapted)."""
-        return lora.unwrap(self._module)  # type: ignore[return-value]
-
-    @property
-    def token_dim(self) -> int:
-        return self.config.d_model
+        return self.model  # type: ignore[return-value]
 
     @property
     def num_tokens(self) -> int:
         return self.config.num_tokens
 
     @property
-    def chunk_length(self) -> int:
-        return self.config.chunk_length
-
-    @property
-    def action_period_s(self) -> float:
-        return self.config.action_period_s
-
-    @property
-    def action_layout(self) -> ActionLayout:
-        return TCP_POSE_QUAT_GRIPPER
-
-    @property
-    def lora_target_modules(self) -> tuple[str, ...]:
-        return LORA_TARGET_MODULES
-
-    @property
-    def camera_names(self) -> tuple[str, ...]:
-        return self.config.cameras
-
-    @property
-    def num_forward_calls(self) -> int:
+    def num_forward_calls(self) -> int:  # type: ignore[override]
         """Backbone forward passes so far (``fp2 inspect`` checks one per :meth:`infer`)."""
         return self.vla.num_forward_calls
-
-    @property
-    def device(self) -> torch.device:
-        return next(self._module.parameters()).device
-
-    def to(self, device: str | torch.device) -> ToyBackend:
-        self._module.to(device)
-        return self
 
     # --- normalisation -----------------------------------------------------------------------
     def set_normalization(self, **stats: torch.Tensor) -> None:
@@ -289,18 +255,14 @@ class ToyBackend(RFMBackend):
 
     # --- persistence -------------------------------------------------------------------------
     def save(self, directory: str | os.PathLike[str]) -> None:
-        """Atomic fp2 checkpoint (base weights + stats + config); a LoRA adapter goes to ``<dir>/adapter``
-        in peft's format, so the directory is self-contained even when the base was a random init."""
-        adapted = lora.is_lora_wrapped(self._module)
-        extra = {f"{ADAPTER_DIR}/{k}": v for k, v in lora.lora_adapter_files(self).items()} if adapted else {}
+        """Atomic fp2 checkpoint (weights + stats + config); the core adds a LoRA adapter beside it."""
         write_checkpoint(
             directory,
             type=CHECKPOINT_TYPE,
             config=config_to_dict(self.config),
-            state_dict=lora.base_state_dict(self._module),
+            state_dict=self.vla.state_dict(),
             stats=self.vla.stats(),
-            meta={"adapter": ADAPTER_DIR if adapted else None, "base_checkpoint": self.checkpoint_path},
-            extra_files=extra,
+            meta={"base_checkpoint": self.checkpoint_path},
         )
 
     @classmethod
@@ -322,9 +284,6 @@ class ToyBackend(RFMBackend):
             backend.set_normalization(**ckpt.stats)
         except ValueError as e:
             raise CheckpointError(f"checkpoint {d}: {e}") from e
-        adapter = ckpt.meta.get("adapter")
-        if adapter:
-            lora.load_lora_adapter(backend, d / adapter)
         backend.eval()
         return backend
 

@@ -48,19 +48,20 @@ def _chunk_dataset(backend: RFMBackend, roots: Sequence[str | os.PathLike[str]])
     )
 
 
-def _fit_normalization(backend: Any, data: ChunkDataset, max_samples: int = 4096, seed: int = 0) -> None:
-    """Backends with data-dependent normalisers (the toy) set them from the demos before training."""
-    if not hasattr(backend, "fit_normalization"):
-        return
+def _fit_normalization(
+    backend: RFMBackend, data: ChunkDataset, max_samples: int = 4096, seed: int = 0
+) -> None:
+    """Set the backend's data-dependent normalisers from the demos before training
+    (:meth:`RFMBackend.fit_normalization`, optional: the default does nothing)."""
     g = torch.Generator().manual_seed(seed)
     idx = torch.randperm(len(data), generator=g)[:max_samples].tolist()
     batch = collate([data[i] for i in idx])
-    import inspect
-
-    kwargs: dict[str, Any] = {"action_is_pad": batch["action_is_pad"]}
-    if "wrench" in inspect.signature(backend.fit_normalization).parameters:
-        kwargs["wrench"] = batch.get("observation.wrench")
-    backend.fit_normalization(batch["observation.state"], batch["action"], **kwargs)
+    backend.fit_normalization(
+        batch["observation.state"],
+        batch["action"],
+        action_is_pad=batch["action_is_pad"],
+        wrench=batch.get("observation.wrench"),
+    )
 
 
 def _loss(backend: RFMBackend):
@@ -120,7 +121,8 @@ def adapt_backend(
     if not getattr(backend, "trainable", True):  # e.g. the privileged oracle: nothing to adapt
         return _save_untrained(backend_name, backend, datasets, out)
     data = _chunk_dataset(backend, datasets)
-    if base is None:
+    fitted = base is None or backend.needs_normalization  # e.g. a checkpoint lerobot saved, no fp2 stats
+    if fitted:
         _fit_normalization(backend, data, seed=config.train.seed)
     if config.full:
         for p in backend.module.parameters():
@@ -148,8 +150,9 @@ def adapt_backend(
     target = Path(out)
     with atomic_directory(target) as tmp:
         base_ref: str | None = str(Path(base).resolve()) if base is not None else None
-        if config.full or base is None:
-            backend.save(tmp / "weights")  # self-contained (random-init bases have no checkpoint to refer to)
+        if config.full or fitted:
+            # self-contained: a random init, or statistics fitted here, are in no checkpoint to refer to
+            backend.save(tmp / "weights")
             kind = "full" if config.full else "lora_with_base"
         else:
             lora.save_lora_adapter(backend, tmp / "adapter")
