@@ -14,7 +14,7 @@ from pathlib import Path
 from fp2.checkpoint import CheckpointError
 
 FOUNDATION_DIR = Path(__file__).resolve().parent / "foundation"
-FOUNDATION_SHA256 = "5b4ace3d86605e3ff6e47108c248917598896b4bfdf0b7a7010ba9823d130e2f"
+FOUNDATION_SHA256 = "9cb95cd720ab8dfcbe9a0f5e34982f6d5b3e4852b774d7792c4fdafdbf1fcec7"
 """sha256 of ``foundation/model.safetensors`` (printed by ``scripts/make_toy_foundation.sh``)."""
 
 
