@@ -506,3 +506,39 @@ def test_help_examples_name_real_task_keys() -> None:
 
     key = SET_HELP.split("--set ")[1].split("=")[0]
     assert key in {f.name for f in fields(InsertPegConfig)}
+
+
+def test_eval_takes_any_run_not_only_a_pipeline_run_json(work: Path, tmp_path: Path) -> None:
+    """A run trained by hand: --force-policy alone finds ψ and the adapted RFM from what each stage
+    recorded, and a directory that merely holds the stage outputs works as --run."""
+    short = ("--task", "insert_peg", "--trials", "1", "--workers", "1", "--set", "episode_steps=10")
+    res = fp2_here("eval", *short, "--force-policy", work / "s3", "--out", tmp_path / "fp2", "--json")
+    assert res.returncode == 0, res.stderr[-3000:]
+    summary = json.loads(res.stdout.strip().splitlines()[-1])
+    assert summary["method"] == "fp2[fp2]" and summary["trials"] == 1
+    res = fp2_here("eval", *short, "--run", work, "--no-fp2", "--out", tmp_path / "alone", "--json")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert json.loads(res.stdout.strip().splitlines()[-1])["method"] == "foundation"
+    for out in ("fp2", "alone"):
+        assert json.loads((tmp_path / out / "metrics.json").read_text())["trials"] == 1
+
+
+def test_load_run_names_what_is_missing_or_ambiguous(work: Path, tmp_path: Path) -> None:
+    from fp2.checkpoint import CheckpointError
+    from fp2.evaluation.run_layout import load_run
+
+    run = load_run(work)
+    assert Path(run.adapted) == (work / "s1").resolve() and Path(run.compressor) == (work / "s2").resolve()
+    assert {k: Path(v) for k, v in run.force_policies.items()} == {"fp2": (work / "s3").resolve()}
+    assert run.demos_for("insert_peg") == (str((work / "A").resolve()),)
+    twice = tmp_path / "twice"
+    for name in ("a", "b"):
+        shutil.copytree(work / "s1", twice / name)
+    with pytest.raises(CheckpointError, match=r"several adapted outputs .* pass --adapted"):
+        load_run(twice)
+    with pytest.raises(CheckpointError, match=r"no run\.json and no stage outputs"):
+        load_run(tmp_path / "twice" / "a")
+    with pytest.raises(CheckpointError, match=r"--compressor .*: expected a stage-2 output"):
+        load_run(compressor=work / "s1")
+    with pytest.raises(CheckpointError, match="has no trained compressor"):
+        load_run(adapted=work / "s1").require_compressor()

@@ -90,7 +90,8 @@ def test_trials_round_trip_and_reports(tmp_path: Path) -> None:
 def test_two_trial_eval_run_end_to_end(tmp_path: Path) -> None:
     """A tiny run directory (2 demos, a few optimiser steps per stage) evaluated for 2 trials per method."""
     from fp2.bench.timing import single_thread
-    from fp2.evaluation.run_eval import RUN_FILE, EvalSpec, evaluate
+    from fp2.evaluation.run_eval import EvalSpec, evaluate
+    from fp2.evaluation.run_layout import RUN_FILE, load_run
     from fp2.training.compressor_stage import CompressorStageConfig, train_compressor_stage
     from fp2.training.force_policy_stage import ForcePolicyStageConfig, train_force_policy_stage
     from fp2.training.loop import TrainConfig
@@ -123,7 +124,7 @@ def test_two_trial_eval_run_end_to_end(tmp_path: Path) -> None:
               "force_policies": {"fp2": "s3"}}  # fmt: skip
     (run / RUN_FILE).write_text(json.dumps(layout))
     for method in ("foundation", "fp2"):
-        spec = EvalSpec("insert_peg", str(run), method, image_size=16, overrides=("episode_steps=60",))
+        spec = EvalSpec("insert_peg", load_run(run), method, image_size=16, overrides=("episode_steps=60",))
         summary = evaluate(spec, 2, 100_000, tmp_path / method, workers=1)
         assert summary["trials"] == 2 and 0.0 <= summary["success_rate"] <= 1.0
         metrics = json.loads((tmp_path / method / "metrics.json").read_text())

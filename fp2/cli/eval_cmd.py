@@ -8,36 +8,71 @@ from pathlib import Path
 import typer
 
 from fp2.cli.options import OVERWRITE
-from fp2.output_dir import command_output, inputs
+from fp2.output_dir import check_inputs, command_output, inputs
 
 
 def register(app: typer.Typer) -> None:
     @app.command("eval")
     def eval_cmd(
-        task: str = typer.Option(..., "--task"),
-        run: Path = typer.Option(..., "--run", help="A pipeline run directory (holds run.json)."),
-        trials: int = typer.Option(25, "--trials", min=1),
+        task: str = typer.Option(..., "--task", help="Sim task to evaluate on (see `fp2 plugins`)."),
+        run: Path | None = typer.Option(
+            None,
+            "--run",
+            help="A run: a directory with run.json (`fp2 pipeline`) or holding the stage outputs.",
+        ),
+        adapted: Path | None = typer.Option(
+            None, "--adapted", help="Stage-1 output (`fp2 adapt`); default: the one --compressor names."
+        ),
+        compressor: Path | None = typer.Option(
+            None,
+            "--compressor",
+            help="Stage-2 output (`fp2 train compressor`); default: the one --force-policy names.",
+        ),
+        force_policy: Path | None = typer.Option(
+            None, "--force-policy", help="Stage-3 output (`fp2 train force-policy`)."
+        ),
+        demos: list[Path] = typer.Option(
+            [],
+            "--demos",
+            help="Demo dataset(s) of the NFE force band (repeatable); default: run.json's, else the "
+            "datasets π_F was trained on.",
+        ),
+        trials: int = typer.Option(25, "--trials", min=1, help="Test worlds (one episode each)."),
         no_fp2: bool = typer.Option(False, "--no-fp2", help="Foundation policy alone (S = 0, impedance)."),
         regen: bool = typer.Option(
             False, "--regen", help="π_F's action re-generation head drives the motion."
         ),
-        policy_variant: str = typer.Option("fp2", "--policy-variant", help="Which trained π_F variant."),
+        policy_variant: str | None = typer.Option(
+            None,
+            "--policy-variant",
+            help="Which trained π_F variant of the run.",
+            show_default="fp2, else the run's only one",
+        ),
         variant: str | None = typer.Option(None, "--variant", help="Held-out task variant (novel objects)."),
         overrides: list[str] = typer.Option([], "--set", help="Task parameter override key=value."),
         seed: int = typer.Option(100_000, "--seed", help="Test worlds use seeds seed … seed + trials − 1."),
         workers: int = typer.Option(2, "--workers", min=1, help="Parallel trial processes."),
-        out: Path = typer.Option(..., "--out"),
-        as_json: bool = typer.Option(False, "--json"),
+        out: Path = typer.Option(..., "--out", help="New directory for metrics, trials and plots."),
+        as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON line."),
         overwrite: bool = OVERWRITE,
     ) -> None:
-        """Evaluate on pre-generated test worlds: SR/CR, NFE, failure categories, latency, plots."""
+        """Evaluate on pre-generated test worlds: SR/CR, NFE, failure categories, latency, plots.
+
+        Give the run as --run DIR, or its stage outputs (--force-policy alone finds the rest)."""
         from fp2.evaluation.run_eval import EvalSpec, evaluate
+        from fp2.evaluation.run_layout import load_run
 
         method = "foundation" if no_fp2 else ("regen" if regen else "fp2")
-        spec = EvalSpec(task, str(run), method, policy_variant=policy_variant, variant=variant,
-                        overrides=tuple(overrides))  # fmt: skip
-        reads = inputs("--run", [run], out_may_lie_inside=True)
+        given = inputs("--adapted", [adapted]) + inputs("--compressor", [compressor])
+        given += inputs("--force-policy", [force_policy]) + inputs("--demos", demos)
+        reads = inputs("--run", [run], out_may_lie_inside=True) + given
         with command_output(out, "fp2 eval", reads=reads, overwrite=overwrite):
+            layout = load_run(
+                run, adapted=adapted, compressor=compressor, force_policy=force_policy, demos=demos
+            )
+            check_inputs(out, inputs("an input of the run", layout.paths()))  # the stages found by reading
+            spec = EvalSpec(task, layout, method, policy_variant=policy_variant, variant=variant,
+                            overrides=tuple(overrides))  # fmt: skip
             summary = evaluate(spec, trials, seed, out, workers=workers)
         typer.echo(json.dumps(summary) if as_json else (out / "summary.md").read_text())
 

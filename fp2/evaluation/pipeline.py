@@ -11,7 +11,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from fp2.evaluation.run_eval import RUN_FILE, EvalSpec, evaluate
+from fp2.evaluation.run_eval import EvalSpec, evaluate
+from fp2.evaluation.run_layout import RUN_FILE, load_run
 from fp2.training.compressor_stage import CompressorStageConfig, train_compressor_stage
 from fp2.training.force_policy_stage import ForcePolicyStageConfig, train_force_policy_stage
 from fp2.training.loop import TrainConfig
@@ -108,7 +109,7 @@ def run_pipeline(config: PipelineConfig, out: str | Path, *, log: Any = print) -
         edir = out / "eval" / method
         if not _done(edir, "metrics.json"):
             log(f"[pipeline] eval: {method} × {config.eval_trials}")
-            spec = EvalSpec(config.task, str(out), method, policy_variant=config.policy_variant,
+            spec = EvalSpec(config.task, load_run(out), method, policy_variant=config.policy_variant,
                             image_size=config.image_size)  # fmt: skip
             evaluate(spec, config.eval_trials, config.eval_seed, edir, workers=config.workers)
         metrics = json.loads((edir / "metrics.json").read_text())["methods"]

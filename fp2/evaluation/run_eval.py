@@ -12,39 +12,30 @@ import logging
 import multiprocessing as mp
 import os
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from fp2.evaluation.records import TrialResult
+from fp2.evaluation.rollout import demo_forces, load_policy_stack, roll_out
+from fp2.evaluation.run_layout import RunLayout
+from fp2.training.force_policy_stage import STAGE3_FILE
 
-RUN_FILE = "run.json"
 MAX_SAFETY_RECORDS = 100  # per trial and kind of record: a chattering fault must not bloat the JSON
 
 
 @dataclass(frozen=True)
 class EvalSpec:
     task: str
-    run: str  # pipeline run directory (holds run.json)
+    run: RunLayout  # the run's artefacts (:func:`fp2.evaluation.run_layout.load_run`)
     method: str  # "foundation" (S = 0, impedance only) | "fp2" | "regen"
-    policy_variant: str = "fp2"
+    policy_variant: str | None = None  # None: "fp2", else the run's only π_F
     variant: str | None = None  # held-out task variant (novel objects)
     overrides: tuple[str, ...] = ()
     image_size: int = 64
     latency_s: float | None = None
-
-
-def read_run(run: str | os.PathLike[str]) -> dict[str, Any]:
-    from fp2.checkpoint import CheckpointError, read_json_object
-
-    hint = " (train with `fp2 pipeline` first)"
-    info = read_json_object(Path(run) / RUN_FILE, where=f"--run {run}", hint=hint)
-    missing = [k for k in ("adapted", "compressor", "force_policies", "demos") if k not in info]
-    if missing:
-        raise CheckpointError(f"--run {run}: {RUN_FILE} lacks {missing}")
-    return info
 
 
 def check_run(spec: EvalSpec) -> None:
@@ -54,34 +45,26 @@ def check_run(spec: EvalSpec) -> None:
     from fp2.fingerprint import tree_fingerprint
     from fp2.training.rfm_stages import adapted_fingerprint
 
-    run, root = read_run(spec.run), Path(spec.run)
-    adapted = root / run["adapted"]
-    adapted_fp = adapted_fingerprint(adapted)
-    if spec.task not in run["demos"]:
-        raise CheckpointError(
-            f"--run {spec.run}: has no demos of task {spec.task!r} (has {sorted(run['demos'])})"
-        )
+    run = spec.run
+    adapted_fp = adapted_fingerprint(run.adapted)
+    run.demos_for(spec.task)
     if spec.method == "foundation":
         return
-    compressor = root / run["compressor"] / "compressor"
+    compressor = Path(run.require_compressor()) / "compressor"
     recorded = read_header(compressor).get("meta", {}).get("adapted_fingerprint")
     if recorded is not None and recorded != adapted_fp:
         raise CheckpointError(
-            f"--run {spec.run}: ψ {compressor} was trained on an adapted backend with fingerprint "
-            f"{recorded}, but the run's {adapted} has {adapted_fp}; retrain stage 2"
+            f"{run.where}: ψ {compressor} was trained on an adapted backend with fingerprint "
+            f"{recorded}, but the run's {run.adapted} has {adapted_fp}; retrain stage 2"
         )
-    policies = run["force_policies"]
-    if spec.policy_variant not in policies:
-        raise CheckpointError(
-            f"--policy-variant {spec.policy_variant}: not in {spec.run} (has {sorted(policies)})"
-        )
-    policy = root / policies[spec.policy_variant]
-    meta_path = policy / "fp2_stage3.json"
+    _, policy_dir = run.force_policy(spec.policy_variant)
+    policy = Path(policy_dir)
+    meta_path = policy / STAGE3_FILE
     meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
     compressor_fp = tree_fingerprint(compressor)
     if meta.get("compressor_fingerprint") not in (None, compressor_fp):
         raise CheckpointError(
-            f"--run {spec.run}: π_F {policy} was trained with a ψ of fingerprint "
+            f"{run.where}: π_F {policy} was trained with a ψ of fingerprint "
             f"{meta['compressor_fingerprint']}, but the run's {compressor} has {compressor_fp}; "
             "retrain stage 3"
         )
@@ -93,21 +76,13 @@ _WORKER: dict[str, Any] = {}
 def _load_stack(spec: EvalSpec) -> Any:
     import torch
 
-    from fp2.compressor import load_compressor
-    from fp2.force_policy import load_force_policy
-    from fp2.runtime import PolicyStack
-    from fp2.training.rfm_stages import load_adapted_backend
-    from fp2_plugins.mujoco.tasks import task_module
-
     torch.set_num_threads(1)
-    run = read_run(spec.run)
-    root = Path(spec.run)
-    backend = load_adapted_backend(root / run["adapted"])
-    compressor = policy = None
-    if spec.method != "foundation":
-        compressor = load_compressor(root / run["compressor"] / "compressor").eval()
-        policy = load_force_policy(root / run["force_policies"][spec.policy_variant]).eval()
-    return PolicyStack(backend, compressor, policy, instruction=task_module(spec.task).INSTRUCTION)
+    return load_policy_stack(
+        spec.run,
+        task=spec.task,
+        with_fp2=spec.method != "foundation",
+        policy_variant=spec.policy_variant,
+    )
 
 
 class _SafetyLogCapture(logging.Handler):
@@ -138,34 +113,22 @@ def _init_worker(spec: EvalSpec) -> None:
 
 
 def _run_trial(args: tuple[int, int]) -> TrialResult:
-    from dataclasses import replace
-
-    from fp2.robots.sim import TaskEnvRobot
-    from fp2.runtime import RuntimeConfig, run_episode
-    from fp2_plugins.mujoco.tasks import make_task_env
-
     if "error" in _WORKER:
         raise _WORKER["error"]
     trial, seed = args
     spec: EvalSpec = _WORKER["spec"]
     capture: _SafetyLogCapture = _WORKER["safety_log"]
     capture.messages.clear()
-    env = make_task_env(
-        spec.task, spec.overrides, spec.variant, render_images=True, image_size=spec.image_size
+    log = roll_out(
+        spec.task,
+        _WORKER["stack"],
+        seed=seed,
+        method=spec.method,
+        image_size=spec.image_size,
+        overrides=spec.overrides,
+        variant=spec.variant,
+        latency_s=spec.latency_s,
     )
-    mode = {"foundation": "foundation_only", "fp2": "fp2", "regen": "regen"}[spec.method]
-    stack = _WORKER["stack"]
-    policy = getattr(stack, "force_policy", None)
-    history = policy.config.history_steps if policy is not None else RuntimeConfig().history_steps
-    config = replace(
-        RuntimeConfig(), mode=mode, clock="sim", rfm_latency_s=spec.latency_s, history_steps=history
-    )
-    robot = TaskEnvRobot(env)
-    duration = env.config.episode_steps * robot.period_s
-    try:
-        log = run_episode(robot, stack, config, duration_s=duration, seed=seed)
-    finally:
-        robot.close()
     summary = log.meta.get("robot", {})
     safety_log = [
         {"trial": trial, **{k: e[k] for k in ("step", "time_s", "kind", "detail")}}
@@ -216,15 +179,6 @@ def run_trials(spec: EvalSpec, trials: int, seed: int, *, workers: int = 2) -> l
     return sorted(results, key=lambda r: r.trial)
 
 
-def demo_forces_of(run: str | os.PathLike[str], task: str) -> list[np.ndarray]:
-    """The demonstrations' measured 3-D force (TCP frame) of ``task``: the NFE reference band."""
-    from fp2.datasets import load_episode_arrays
-
-    info = read_run(run)
-    root = Path(run) / info["demos"][task]
-    return [ep["observation.wrench"][:, :3] for ep in load_episode_arrays(root, keys=("observation.wrench",))]
-
-
 def evaluate(
     spec: EvalSpec, trials: int, seed: int, out: str | os.PathLike[str], *, workers: int = 2
 ) -> dict[str, Any]:
@@ -235,9 +189,11 @@ def evaluate(
 
     out = Path(out)
     check_run(spec)
+    if spec.method != "foundation":  # name the π_F variant that runs (None picks fp2 or the only one)
+        spec = replace(spec, policy_variant=spec.run.force_policy(spec.policy_variant)[0])
     results = run_trials(spec, trials, seed, workers=workers)
     out.mkdir(parents=True, exist_ok=True)  # only now: a failed run leaves no empty --out
-    demos = demo_forces_of(spec.run, spec.task)
+    demos = demo_forces(spec.run, spec.task)
     summary = summarize(results, demos)
     name = results[0].method
     save_trials(out / f"trials_{_safe(name)}", results)

@@ -38,6 +38,8 @@ from fp2.training.data import LoadedDataset, load_dataset, split_episodes
 from fp2.training.loop import TrainConfig, clear_resume, train
 from fp2.training.token_cache import TokenCache
 
+STAGE3_FILE = "fp2_stage3.json"  # π_F's provenance: variant, its ψ and fingerprints (read by fp2 eval)
+
 
 @dataclass(frozen=True)
 class ForcePolicyStageConfig:
@@ -328,7 +330,7 @@ def train_force_policy_stage(
         "rfm_stride": int(cache.index["stride"]),
     }
     save_force_policy(out, policy)
-    (Path(out) / "fp2_stage3.json").write_text(json.dumps(meta, indent=2) + "\n")
+    (Path(out) / STAGE3_FILE).write_text(json.dumps(meta, indent=2) + "\n")
     (Path(out) / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     clear_resume(out)
     return report
