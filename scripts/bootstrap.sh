@@ -5,7 +5,8 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="$ROOT/.venv"
 STAMP="$VENV/.fp2-install-stamp"
-WANT="$(cat "$ROOT/pyproject.toml" "$ROOT/setup.py" "$ROOT/examples/fp2-example-adapter/pyproject.toml" | sha256sum | cut -d' ' -f1)"
+WANT="$(cat "$ROOT/pyproject.toml" "$ROOT/setup.py" "$ROOT/examples/fp2-example-adapter/pyproject.toml" \
+  "$ROOT/examples/fp2-example-task/pyproject.toml" | sha256sum | cut -d' ' -f1)"
 
 find_python() {
   local want
@@ -31,5 +32,7 @@ if [[ ! -f "$STAMP" || "$(cat "$STAMP")" != "$WANT" ]]; then
   "$VENV/bin/python" -m pip install -q -e "$ROOT[dev]"
   # The stand-alone example adapter plugin: installed like a third party would, found via its entry point.
   "$VENV/bin/python" -m pip install -q --no-deps -e "$ROOT/examples/fp2-example-adapter"
+  # The example task plugin (the second plugin kind), installed the same way.
+  "$VENV/bin/python" -m pip install -q --no-deps -e "$ROOT/examples/fp2-example-task"
   echo "$WANT" > "$STAMP"
 fi

@@ -7,14 +7,15 @@ bash scripts/bootstrap.sh
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
 .venv/bin/ruff check .
 .venv/bin/ruff format --check .
-# The example third-party adapter must be discovered through its installed entry point.
+# The example third-party adapter and task must be discovered through their installed entry points.
 .venv/bin/fp2 plugins --json | .venv/bin/python -c "import json,sys; d=json.load(sys.stdin); \
-names=[b['name'] for b in d['backend']]; assert 'example_vla' in names, names; print('fp2 plugins:', names)"
+names=[b['name'] for b in d['backend']]; assert 'example_vla' in names, names; print('fp2 plugins:', names); \
+tasks=[t['name'] for t in d['task']]; assert 'press_table' in tasks, tasks; print('fp2 plugins:', tasks)"
 # The counts are also printed from the JUnit report, so the closing line survives whatever a test does
 # to the terminal (it went missing in two full runs with extra pytest options); the exit code is pytest's.
 REPORT="$ROOT/.pytest-report.xml"
 set +e
-.venv/bin/python -m pytest tests examples/fp2-example-adapter/tests -q --junitxml="$REPORT" "$@"
+.venv/bin/python -m pytest tests examples/fp2-example-adapter/tests examples/fp2-example-task/tests -q --junitxml="$REPORT" "$@"
 rc=$?
 set -e
 .venv/bin/python - "$REPORT" <<'PY' || true

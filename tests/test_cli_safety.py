@@ -281,8 +281,8 @@ BAD_VALUES = {
     ),
     "variant": (
         [*NEW_S3, "--variant", "bogus"],
-        "--variant bogus",
-        1,
+        "'bogus' is not one of",  # a usage error: the choices are listed by typer
+        2,
     ),
 }
 
@@ -542,3 +542,16 @@ def test_load_run_names_what_is_missing_or_ambiguous(work: Path, tmp_path: Path)
         load_run(compressor=work / "s1")
     with pytest.raises(CheckpointError, match="has no trained compressor"):
         load_run(adapted=work / "s1").require_compressor()
+
+
+def test_attach_fp2_example_rolls_out_both_methods_and_plots(work: Path, tmp_path: Path) -> None:
+    """examples/attach_fp2.py on a run trained by hand (its stage-3 output alone), at tiny size."""
+    import runpy
+
+    script = Path(__file__).resolve().parents[1] / "examples" / "attach_fp2.py"
+    main = runpy.run_path(str(script))["main"]
+    args = ["--force-policy", str(work / "s3"), "--task", "insert_peg", "--set", "episode_steps=10"]
+    results = main([*args, "--image-size", "16", "--out", str(tmp_path / "attach")])
+    assert set(results) == {"foundation", "fp2"}
+    assert all(r["steps"] > 0 and r["max_force_n"] >= 0.0 for r in results.values())
+    assert (tmp_path / "attach" / "force.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

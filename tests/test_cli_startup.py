@@ -23,12 +23,12 @@ def test_building_the_cli_and_listing_plugins_imports_no_heavy_library() -> None
     res = subprocess.run([sys.executable, "-c", PROBE], check=True, capture_output=True, text=True)
     out = json.loads(res.stdout)
     assert out["loaded"] == [], f"imported at start-up: {out['loaded']}"
-    # The listing is complete all the same: every builtin kind, the example adapter, the four tasks.
+    # The listing is complete all the same: every builtin kind, the example adapter and task, the four tasks.
     names = {kind: {row["name"] for row in rows} for kind, rows in out["listing"].items()}
     assert {"toy", "pi0", "pi05", "groot", "lawam", "lingbot_va", "fastwam", "example_vla"} <= names[
         "backend"
     ]
-    assert names["task"] == {"flip_box", "insert_ev_charger", "insert_peg", "wipe_curve"}
+    assert names["task"] >= {"flip_box", "insert_ev_charger", "insert_peg", "wipe_curve", "press_table"}
     assert names["robot"] >= {"sim_panda"}
 
 
@@ -41,3 +41,20 @@ def test_plugin_factories_still_build() -> None:
     assert backend.infer(backend.make_fake_batch(1)).actions.shape[0] == 1
     arm = pm.robot("sim_panda").factory(tool="peg")
     arm.close()
+
+
+def test_the_python_api_is_at_top_level_and_lazy() -> None:
+    """``import fp2`` names what a user needs (load a run, build the stack, roll out) without importing it."""
+    probe = (
+        "import json, sys, fp2; names = sorted(fp2.__all__); "
+        f"print(json.dumps({{'names': names, 'loaded': [m for m in {HEAVY!r} if m in sys.modules]}}))"
+    )
+    res = subprocess.run([sys.executable, "-c", probe], check=True, capture_output=True, text=True)
+    out = json.loads(res.stdout)
+    assert out["loaded"] == []
+    assert {"load_run", "load_policy_stack", "roll_out", "demo_forces", "plot_force_traces"} <= set(
+        out["names"]
+    )
+    import fp2
+
+    assert all(getattr(fp2, name) is not None for name in fp2.__all__)

@@ -35,9 +35,19 @@ def build_app() -> typer.Typer:
         pretty_exceptions_enable=False,
     )
 
+    def _print_version(value: bool) -> None:
+        if value:
+            typer.echo(f"fp2 {__version__}")
+            raise typer.Exit()
+
     @app.callback()
     def _root(
-        verbose: bool = typer.Option(False, "--verbose", "-v", help="Log at INFO level."),
+        verbose: bool = typer.Option(
+            False, "--verbose", "-v", help="Log at INFO level; errors keep their traceback."
+        ),
+        version: bool = typer.Option(
+            False, "--version", callback=_print_version, is_eager=True, help="Print the fp2 version and exit."
+        ),
     ) -> None:
         logging.basicConfig(
             level=logging.INFO if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"

@@ -78,13 +78,23 @@ def register(app: typer.Typer) -> None:
 
     @app.command()
     def pipeline(
-        task: str = typer.Option(..., "--task"),
-        out: Path = typer.Option(..., "--out"),
-        backend: str = typer.Option("toy", "--backend"),
+        task: str = typer.Option(..., "--task", help="Sim task (see `fp2 plugins`)."),
+        out: Path = typer.Option(
+            ..., "--out", help="Run directory: demos, stage outputs, run.json, eval/, report.json."
+        ),
+        backend: str = typer.Option(
+            "toy",
+            "--backend",
+            help="Backend name; toy is pre-trained (stage 0), others start from a tiny random config.",
+        ),
         quick: bool = typer.Option(False, "--quick", help="Small data; finishes in minutes on 2 cores."),
-        trials: int | None = typer.Option(None, "--trials", min=1),
-        workers: int = typer.Option(2, "--workers", min=1),
-        as_json: bool = typer.Option(False, "--json"),
+        trials: int | None = typer.Option(
+            None, "--trials", min=1, help="Eval trials per method.", show_default="25; 10 with --quick"
+        ),
+        workers: int = typer.Option(2, "--workers", min=1, help="Parallel eval trial processes."),
+        as_json: bool = typer.Option(
+            False, "--json", help="Print one JSON line {task, foundation, fp2} (default: the whole report)."
+        ),
         overwrite: bool = OVERWRITE,
     ) -> None:
         """Demos → pretrain (toy) → adapt → ψ → π_F → eval foundation alone vs FP2 → report."""

@@ -56,7 +56,9 @@ def register(app: typer.Typer) -> None:
         backend: str = typer.Option("toy", "--backend", help="Backend name (see `fp2 plugins`)."),
         tiny: bool = typer.Option(False, "--tiny", help="Build a tiny random config offline."),
         checkpoint: str | None = typer.Option(None, "--checkpoint", help="Local checkpoint directory."),
-        batch_size: int = typer.Option(1, "--batch-size"),
+        batch_size: int = typer.Option(
+            1, "--batch-size", min=1, help="Fake-batch size of the inference call."
+        ),
         as_json: bool = typer.Option(False, "--json", help="Print JSON."),
     ) -> None:
         """Run one inference call and report tokens, mask, chunk, LoRA modules and backbone passes."""

@@ -47,10 +47,10 @@ def register(app: typer.Typer) -> None:
 
     @app.command()
     def video(
-        task: str = typer.Option(..., "--task"),
+        task: str = typer.Option(..., "--task", help="Task name (see `fp2 plugins`)."),
         out: Path = typer.Option(..., "--out", help="Output .mp4 path."),
-        seed: int = typer.Option(0, "--seed"),
-        variant: str | None = typer.Option(None, "--variant"),
+        seed: int = typer.Option(0, "--seed", help="World seed of the episode."),
+        variant: str | None = typer.Option(None, "--variant", help="Held-out novel-object variant."),
         size: int = typer.Option(256, "--size", min=8, help="Camera resolution (square)."),
         overrides: list[str] = typer.Option([], "--set", help=SET_HELP),
         overwrite: bool = OVERWRITE,
@@ -67,10 +67,12 @@ def register(app: typer.Typer) -> None:
 
     @app.command("sim-check")
     def sim_check_cmd(
-        task: str = typer.Option(..., "--task"),
-        trials: int = typer.Option(10, "--trials", min=1),
-        seed: int = typer.Option(777, "--seed"),
-        variant: str | None = typer.Option(None, "--variant"),
+        task: str = typer.Option(..., "--task", help="Task name (see `fp2 plugins`)."),
+        trials: int = typer.Option(10, "--trials", min=1, help="Worlds to check (three rollouts each)."),
+        seed: int = typer.Option(
+            777, "--seed", help="First world seed (trials use seed … seed + trials − 1)."
+        ),
+        variant: str | None = typer.Option(None, "--variant", help="Held-out novel-object variant."),
         overrides: list[str] = typer.Option([], "--set", help=SET_HELP),
         as_json: bool = typer.Option(False, "--json", help="Print JSON."),
     ) -> None:

@@ -2,14 +2,33 @@
 
 from __future__ import annotations
 
+import enum
 import json
 from pathlib import Path
 
 import typer
 
-from fp2.cli.options import BATCH, DATASETS, LR, OVERWRITE, SEED, STEPS
+from fp2.cli.options import (
+    DATASETS,
+    JSON,
+    OVERWRITE,
+    batch_option,
+    lr_option,
+    out_option,
+    seed_option,
+    steps_option,
+)
 from fp2.config import apply_overrides
+from fp2.force_policy.config import FORCE_POLICY_VARIANTS
 from fp2.output_dir import command_output, inputs
+from fp2.training.train_config import ADAPT_TRAIN, COMPRESSOR_TRAIN, FORCE_POLICY_TRAIN, PRETRAIN_TRAIN
+
+# The π_F variants (Table II ablations; fp2.force_policy.config lists what each one feeds π_F).
+Variant = enum.Enum("Variant", {name: name for name in sorted(FORCE_POLICY_VARIANTS)}, type=str)
+VARIANT_HELP = (
+    "π_F variant: fp2 (z + wrench/proprio), z_only, wp_only, avgpool_wp (mean-pooled tokens), latent_wp "
+    "(action latent), fp2_wrist (+ wrist camera); each also with +regen (adds the action head a_F)."
+)
 
 
 def _train_config(base, steps: int | None, batch_size: int | None, lr: float | None, seed: int | None):
@@ -33,11 +52,11 @@ def register(app: typer.Typer) -> None:
     def pretrain(
         backend: str = typer.Option("toy", "--backend", help="Only the toy RFM is pre-trained by FP2."),
         dataset: list[Path] = DATASETS,
-        out: Path = typer.Option(..., "--out"),
-        steps: int | None = STEPS,
-        batch_size: int | None = BATCH,
-        lr: float | None = LR,
-        seed: int | None = SEED,
+        out: Path = out_option("the pre-trained toy RFM checkpoint"),
+        steps: int | None = steps_option(PRETRAIN_TRAIN),
+        batch_size: int | None = batch_option(PRETRAIN_TRAIN),
+        lr: float | None = lr_option(PRETRAIN_TRAIN),
+        seed: int | None = seed_option(PRETRAIN_TRAIN),
         overrides: list[str] = typer.Option([], "--set", help="Toy RFM config override key=value."),
         overwrite: bool = OVERWRITE,
     ) -> None:
@@ -45,7 +64,6 @@ def register(app: typer.Typer) -> None:
         reads = inputs("--dataset", dataset)
         with command_output(out, "fp2 pretrain", reads=reads, overwrite=overwrite):
             from fp2.config import parse_override_value
-            from fp2.training.loop import TrainConfig
             from fp2.training.rfm_stages import pretrain_toy
 
             if backend != "toy":
@@ -54,24 +72,23 @@ def register(app: typer.Typer) -> None:
             for item in overrides:
                 key, _, value = item.partition("=")
                 toy[key] = parse_override_value(value)
-            base = TrainConfig(steps=2000, batch_size=32, lr=1e-3, warmup_steps=100)
-            config = _train_config(base, steps, batch_size, lr, seed)
+            config = _train_config(PRETRAIN_TRAIN, steps, batch_size, lr, seed)
             result = pretrain_toy(dataset, out, config=config, toy_overrides=toy)
         typer.echo(json.dumps({"out": str(out), "final_loss": result.final_loss, "steps": result.steps}))
 
     @app.command()
     def adapt(
-        backend: str = typer.Option(..., "--backend"),
+        backend: str = typer.Option(..., "--backend", help="Backend name (see `fp2 plugins`)."),
         base: Path | None = typer.Option(None, "--base", help="Local base checkpoint directory."),
         dataset: list[Path] = DATASETS,
-        out: Path = typer.Option(..., "--out"),
-        lora_rank: int = typer.Option(16, "--lora-rank"),
+        out: Path = out_option("the adapted backend"),
+        lora_rank: int = typer.Option(16, "--lora-rank", min=1, help="LoRA rank r (ignored with --full)."),
         full: bool = typer.Option(False, "--full", help="Full fine-tuning instead of LoRA."),
         tiny: bool = typer.Option(False, "--tiny", help="No --base: start from a tiny random config."),
-        steps: int | None = STEPS,
-        batch_size: int | None = BATCH,
-        lr: float | None = LR,
-        seed: int | None = SEED,
+        steps: int | None = steps_option(ADAPT_TRAIN),
+        batch_size: int | None = batch_option(ADAPT_TRAIN),
+        lr: float | None = lr_option(ADAPT_TRAIN),
+        seed: int | None = seed_option(ADAPT_TRAIN),
         overwrite: bool = OVERWRITE,
     ) -> None:
         """Stage 1: task-adapt a backend on its native inputs (no force) with LoRA or full fine-tuning."""
@@ -98,14 +115,19 @@ def register(app: typer.Typer) -> None:
 
     @train_app.command("compressor")
     def train_compressor(
-        backend: str = typer.Option(..., "--backend", help="Must match the adapted backend."),
+        backend: str | None = typer.Option(
+            None,
+            "--backend",
+            help="Backend name; must match the adapted one.",
+            show_default="the one --adapted records",
+        ),
         adapted: Path = typer.Option(..., "--adapted", help="Stage-1 output directory."),
         dataset: list[Path] = DATASETS,
-        out: Path = typer.Option(..., "--out"),
-        steps: int | None = STEPS,
-        batch_size: int | None = BATCH,
-        lr: float | None = LR,
-        seed: int | None = SEED,
+        out: Path = out_option("ψ, its token cache and report"),
+        steps: int | None = steps_option(COMPRESSOR_TRAIN),
+        batch_size: int | None = batch_option(COMPRESSOR_TRAIN),
+        lr: float | None = lr_option(COMPRESSOR_TRAIN),
+        seed: int | None = seed_option(COMPRESSOR_TRAIN),
         save_decoder: bool = typer.Option(
             False, "--save-decoder", help="Also keep the reconstruction decoder."
         ),
@@ -120,7 +142,7 @@ def register(app: typer.Typer) -> None:
             from fp2.training.compressor_stage import CompressorStageConfig, train_compressor_stage
             from fp2.training.rfm_stages import adapted_backend_name
 
-            if adapted_backend_name(adapted) != backend:
+            if backend is not None and adapted_backend_name(adapted) != backend:
                 raise typer.BadParameter(
                     f"--backend {backend}: {adapted} was adapted from {adapted_backend_name(adapted)!r}"
                 )
@@ -133,12 +155,12 @@ def register(app: typer.Typer) -> None:
     def train_force_policy(
         compressor: Path = typer.Option(..., "--compressor", help="Stage-2 output directory."),
         dataset: list[Path] = DATASETS,
-        out: Path = typer.Option(..., "--out"),
-        variant: str = typer.Option("fp2", "--variant", help="π_F variant (Table II ablations; see README)."),
-        steps: int | None = STEPS,
-        batch_size: int | None = BATCH,
-        lr: float | None = LR,
-        seed: int | None = SEED,
+        out: Path = out_option("π_F and its report"),
+        variant: Variant = typer.Option(Variant("fp2"), "--variant", help=VARIANT_HELP),
+        steps: int | None = steps_option(FORCE_POLICY_TRAIN),
+        batch_size: int | None = batch_option(FORCE_POLICY_TRAIN),
+        lr: float | None = lr_option(FORCE_POLICY_TRAIN),
+        seed: int | None = seed_option(FORCE_POLICY_TRAIN),
         overrides: list[str] = typer.Option([], "--set", help="ForcePolicyStageConfig override key=value."),
         overwrite: bool = OVERWRITE,
     ) -> None:
@@ -149,7 +171,7 @@ def register(app: typer.Typer) -> None:
 
             from fp2.training.force_policy_stage import ForcePolicyStageConfig, train_force_policy_stage
 
-            cfg = apply_overrides(replace(ForcePolicyStageConfig(), variant=variant), overrides)
+            cfg = apply_overrides(replace(ForcePolicyStageConfig(), variant=variant.value), overrides)
             cfg = replace(cfg, train=_train_config(cfg.train, steps, batch_size, lr, seed))
             report = train_force_policy_stage(compressor, dataset, out, config=cfg)
         typer.echo(json.dumps(report))
@@ -159,15 +181,15 @@ def register(app: typer.Typer) -> None:
         task: str | None = typer.Option(
             None, "--task", help="Generate expert demos of this task and score labels."
         ),
-        episodes: int = typer.Option(5, "--episodes", min=1),
-        seed: int = typer.Option(0, "--seed"),
+        episodes: int = typer.Option(5, "--episodes", min=1, help="Expert episodes to record (with --task)."),
+        seed: int = typer.Option(0, "--seed", help="First world seed of the expert episodes (with --task)."),
         dataset: Path | None = typer.Option(
             None, "--dataset", help="Label this dataset and write labels beside it."
         ),
         label_task: str | None = typer.Option(
             None, "--label-config", help="Label preset (default: the task)."
         ),
-        as_json: bool = typer.Option(False, "--json"),
+        as_json: bool = JSON,
     ) -> None:
         """Recover (Σ, S, Ŵ) labels: score them against the sim experts, or label an existing dataset."""
         if (task is None) == (dataset is None):

@@ -37,7 +37,26 @@ def plot_force_profiles(
     title: str,
     grid: int = 200,
 ) -> Path:
-    """Measured force norm vs normalised time: demo mean ± std band and one rollout per method."""
+    """Measured force norm vs normalised time: demo mean ± std band and one rollout per method (its
+    first successful trial, else its first)."""
+    traces = {}
+    for method, results in trials.items():
+        pick = next((r for r in results if r.success), results[0] if results else None)
+        if pick is not None:
+            traces[f"{method} ({'ok' if pick.success else 'fail'})"] = pick.forces_tcp
+    return plot_force_traces(out, demo_forces, traces, title=title, grid=grid)
+
+
+def plot_force_traces(
+    out: str | Path,
+    demo_forces: Sequence[np.ndarray],
+    traces: Mapping[str, np.ndarray],
+    *,
+    title: str,
+    grid: int = 200,
+) -> Path:
+    """Force norm vs normalised time τ ∈ [0, 1]: the demos' mean ± std band (``demo_forces``: per demo
+    (T, 3) N) and one line per labelled rollout force ``(T, 3)`` N."""
     plt = _pyplot()
     norms = [np.linalg.norm(f, axis=1, keepdims=True).repeat(3, axis=1) for f in demo_forces]
     mean, std = demo_force_band(norms, grid)
@@ -47,20 +66,11 @@ def plot_force_profiles(
         tau, mean[:, 0] - std[:, 0], mean[:, 0] + std[:, 0], color="0.8", label="demos mean ± std"
     )
     ax.plot(tau, mean[:, 0], color="0.4", lw=1)
-    for (method, results), color in zip(
-        trials.items(), ("#1d3557", "#e63946", "#2a9d8f", "#f4a261"), strict=False
+    for (label, forces), color in zip(
+        traces.items(), ("#1d3557", "#e63946", "#2a9d8f", "#f4a261"), strict=False
     ):
-        pick = next((r for r in results if r.success), results[0] if results else None)
-        if pick is None:
-            continue
-        f = np.linalg.norm(pick.forces_tcp, axis=1)
-        ax.plot(
-            np.linspace(0, 1, len(f)),
-            f,
-            color=color,
-            lw=1.2,
-            label=f"{method} ({'ok' if pick.success else 'fail'})",
-        )
+        f = np.linalg.norm(np.asarray(forces), axis=1)
+        ax.plot(np.linspace(0, 1, len(f)), f, color=color, lw=1.2, label=label)
     ax.set_xlabel("normalised time τ")
     ax.set_ylabel("|f| (N)")
     ax.set_title(title)
@@ -68,7 +78,7 @@ def plot_force_profiles(
     fig.tight_layout()
     fig.savefig(out)
     plt.close(fig)
-    return out
+    return Path(out)
 
 
 def plot_failure_bars(out: Path, summaries: Mapping[str, MethodSummary], *, title: str) -> Path:

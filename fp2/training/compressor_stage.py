@@ -34,6 +34,7 @@ from fp2.training.data import load_dataset, split_episodes
 from fp2.training.loop import TrainConfig, train
 from fp2.training.rfm_stages import adapted_backend_name, adapted_fingerprint, load_adapted_backend
 from fp2.training.token_cache import INDEX_FILE, CachedTokens, TokenCache, build_token_cache
+from fp2.training.train_config import COMPRESSOR_TRAIN
 
 
 @dataclass(frozen=True)
@@ -46,7 +47,7 @@ class CompressorStageConfig:
     cos_weight: float = 1.0
     rfm_stride: int = 25  # frames between RFM calls: 25 = 2 Hz at 50 fps
     held_out_fraction: float = 0.2
-    train: TrainConfig = TrainConfig(steps=800, batch_size=32, lr=1e-3, warmup_steps=50)  # noqa: RUF009
+    train: TrainConfig = COMPRESSOR_TRAIN
 
     def __post_init__(self) -> None:
         require_range(self, held_out_fraction=(0.0, 1.0), rfm_stride=(1, None), latent_dim=(1, None))

@@ -37,6 +37,7 @@ from fp2.force_policy.config import FORCE_POLICY_VARIANTS
 from fp2.training.data import LoadedDataset, load_dataset, split_episodes
 from fp2.training.loop import TrainConfig, clear_resume, train
 from fp2.training.token_cache import TokenCache
+from fp2.training.train_config import FORCE_POLICY_TRAIN
 
 STAGE3_FILE = "fp2_stage3.json"  # π_F's provenance: variant, its ψ and fingerprints (read by fp2 eval)
 
@@ -49,7 +50,7 @@ class ForcePolicyStageConfig:
     held_out_fraction: float = 0.2
     label_task: str | None = None  # label config preset; None = infer from the dataset's instruction
     regen_horizon: int = 16
-    train: TrainConfig = TrainConfig(steps=1500, batch_size=64, lr=1e-3, warmup_steps=50)  # noqa: RUF009
+    train: TrainConfig = FORCE_POLICY_TRAIN
 
     def __post_init__(self) -> None:
         require_range(self, held_out_fraction=(0.0, 1.0), history_steps=(1, None), latency_frames=(0, None))

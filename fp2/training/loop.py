@@ -27,9 +27,10 @@ from typing import Any
 import torch
 from safetensors.torch import load_file, save_file
 
-from fp2.config import config_to_dict, require_range
+from fp2.config import config_to_dict
 from fp2.errors import FP2Error
 from fp2.training.data import collate
+from fp2.training.train_config import TrainConfig
 
 RESUME_DIR = ".resume"
 # TrainConfig fields that may change between an interrupted run and its resumption.
@@ -38,23 +39,6 @@ _RESUME_FREE = ("checkpoint_every", "log_every")
 
 class ResumeError(FP2Error):
     """Resume state left by an interrupted run does not match the run asked for now."""
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    steps: int = 1000
-    batch_size: int = 32
-    lr: float = 3e-4
-    weight_decay: float = 0.0
-    grad_clip_norm: float = 1.0
-    warmup_steps: int = 0
-    seed: int = 0
-    checkpoint_every: int = 200  # steps between resume checkpoints (0 = never)
-    log_every: int = 10
-
-    def __post_init__(self) -> None:
-        require_range(self, steps=(1, None), batch_size=(1, None), lr=(0.0, None), log_every=(1, None))
-        require_range(self, warmup_steps=(0, None), checkpoint_every=(0, None), weight_decay=(0, None))
 
 
 @dataclass

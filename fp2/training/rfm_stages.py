@@ -23,6 +23,7 @@ from fp2.fingerprint import datasets_fingerprints, tree_fingerprint
 from fp2.plugins import get_plugin_manager
 from fp2.training.data import ChunkDataset, collate, load_dataset
 from fp2.training.loop import TrainConfig, TrainResult, train
+from fp2.training.train_config import ADAPT_TRAIN
 
 ADAPTED_FILE = "fp2_adapted.json"
 ADAPTED_TYPE = "fp2.adapted_backend"
@@ -34,7 +35,7 @@ class AdaptConfig:
     lora_alpha: float = 32.0
     lora_dropout: float = 0.0
     full: bool = False  # full fine-tuning instead of LoRA
-    train: TrainConfig = TrainConfig(steps=600, batch_size=32, lr=1e-3)  # noqa: RUF009 (frozen, immutable)
+    train: TrainConfig = ADAPT_TRAIN
 
 
 def _chunk_dataset(backend: RFMBackend, roots: Sequence[str | os.PathLike[str]]) -> ChunkDataset:
