@@ -154,7 +154,7 @@ def require_wrench(episodes: list[EpisodeArrays], *, key: str = WRENCH_KEY) -> N
         if key not in ep.arrays:
             raise DatasetError(
                 f"episode {ep.episode_index}: no {key!r} feature; force-policy training needs a 6-D wrench "
-                "(robot-on-environment, TCP frame, N/Nm — see README 'Wrench feature')"
+                "(robot-on-environment, TCP frame, N/Nm — see docs/training.md 'Wrench feature')"
             )
         w = ep.arrays[key]
         if w.ndim != 2 or w.shape[1] != 6:
