@@ -20,8 +20,10 @@ import numpy as np
 
 from fp2.evaluation.records import TrialResult
 from fp2.evaluation.rollout import demo_forces, load_policy_stack, roll_out
-from fp2.evaluation.run_layout import RunLayout
+from fp2.evaluation.run_layout import RUN_FILE, RunLayout, load_run
 from fp2.training.force_policy_stage import STAGE3_FILE
+
+__all__ = ["RUN_FILE", "EvalSpec", "check_run", "evaluate", "run_trials"]
 
 MAX_SAFETY_RECORDS = 100  # per trial and kind of record: a chattering fault must not bloat the JSON
 
@@ -29,13 +31,17 @@ MAX_SAFETY_RECORDS = 100  # per trial and kind of record: a chattering fault mus
 @dataclass(frozen=True)
 class EvalSpec:
     task: str
-    run: RunLayout  # the run's artefacts (:func:`fp2.evaluation.run_layout.load_run`)
+    run: RunLayout  # the run's artefacts (:func:`~fp2.evaluation.run_layout.load_run`; a path is loaded)
     method: str  # "foundation" (S = 0, impedance only) | "fp2" | "regen"
     policy_variant: str | None = None  # None: "fp2", else the run's only π_F
     variant: str | None = None  # held-out task variant (novel objects)
     overrides: tuple[str, ...] = ()
     image_size: int = 64
     latency_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.run, RunLayout):  # a run directory (run.json or stage outputs)
+            object.__setattr__(self, "run", load_run(self.run))
 
 
 def check_run(spec: EvalSpec) -> None:
