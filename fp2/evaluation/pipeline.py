@@ -15,7 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from fp2.collected_warnings import collect_warnings, merge
-from fp2.evaluation.run_eval import RUN_FILE, SAFETY_LOGGER, EvalSpec, evaluate
+from fp2.evaluation.run_eval import SAFETY_LOGGER, EvalSpec, evaluate
+from fp2.evaluation.run_layout import RUN_FILE, load_run
 from fp2.training.compressor_stage import CompressorStageConfig, train_compressor_stage
 from fp2.training.force_policy_stage import ForcePolicyStageConfig, train_force_policy_stage
 from fp2.training.loop import TrainConfig
@@ -133,7 +134,7 @@ def _run_pipeline(config: PipelineConfig, out: Path, log: Any) -> dict[str, Any]
         edir = out / "eval" / method
         if not _done(edir, "metrics.json"):
             log(f"[pipeline] eval: {method} × {config.eval_trials}")
-            spec = EvalSpec(config.task, str(out), method, policy_variant=config.policy_variant,
+            spec = EvalSpec(config.task, load_run(out), method, policy_variant=config.policy_variant,
                             image_size=config.image_size)  # fmt: skip
             evaluate(spec, config.eval_trials, config.eval_seed, edir, workers=config.workers)
         metrics = json.loads((edir / "metrics.json").read_text())["methods"]

@@ -24,6 +24,7 @@ from fp2.plugins import get_plugin_manager
 from fp2.training.data import ChunkDataset, collate, load_dataset, oversample_moving_frames, split_episodes
 from fp2.training.loop import TrainConfig, TrainResult, train
 from fp2.training.rfm_diagnostics import chunk_errors, format_chunk_errors
+from fp2.training.train_config import ADAPT_TRAIN
 
 ADAPTED_FILE = "fp2_adapted.json"
 ADAPTED_TYPE = "fp2.adapted_backend"
@@ -36,7 +37,7 @@ class AdaptConfig:
     lora_dropout: float = 0.0
     full: bool = False  # full fine-tuning instead of LoRA
     held_out_fraction: float = 0.1  # demo episodes kept out of training for the chunk-error report
-    train: TrainConfig = TrainConfig(steps=600, batch_size=32, lr=1e-3)  # noqa: RUF009 (frozen, immutable)
+    train: TrainConfig = ADAPT_TRAIN
 
 
 def _chunk_datasets(
