@@ -93,7 +93,10 @@ def register(app: typer.Typer) -> None:
         ),
         workers: int = typer.Option(2, "--workers", min=1, help="Parallel eval trial processes."),
         as_json: bool = typer.Option(
-            False, "--json", help="Print one JSON line {task, foundation, fp2} (default: the whole report)."
+            False,
+            "--json",
+            help="Print one JSON line {task, trials, foundation, fp2, contact_phase_rate, force_plot,"
+            " warnings} (default: the whole report).",
         ),
         overwrite: bool = OVERWRITE,
     ) -> None:
@@ -106,5 +109,5 @@ def register(app: typer.Typer) -> None:
             kw = {"backend": backend, "workers": workers} | ({"eval_trials": trials} if trials else {})
             cfg = PipelineConfig.quick(task, **kw) if quick else replace(PipelineConfig(task), **kw)
             report = run_pipeline(cfg, out, log=lambda m: typer.echo(m, err=True))
-        keys = ("task", "foundation", "fp2", "warnings")
+        keys = ("task", "trials", "foundation", "fp2", "contact_phase_rate", "force_plot", "warnings")
         typer.echo(json.dumps({k: report[k] for k in keys}) if as_json else json.dumps(report, indent=2))

@@ -148,6 +148,8 @@ def _run_pipeline(config: PipelineConfig, out: Path, log: Any) -> dict[str, Any]
         "fp2": {"success_rate": results["fp2"]["mean_score"], "nfe": results["fp2"]["nfe"]},
         "trials": config.eval_trials,
         "contact_phase_rate": {m: results[m]["contact_phase_rate"] for m in results},
+        # the measured force of FP2's trials against the demos' band (written by the eval)
+        "force_plot": next((str(p) for p in sorted((out / "eval" / "fp2").glob("force_*.png"))), None),
         "failures": {m: results[m]["failures"] for m in results},
     }
     return report
