@@ -167,14 +167,14 @@ def oversample_moving_frames(
         raise ValueError(f"oversample_moving_frames: expected max_repeat >= 1 and scale_m > 0, got "
                          f"{max_repeat}, {scale_m}")  # fmt: skip
     horizon_s = (data.chunk_length - 1) * data.action_period_s
-    index: list[tuple[int, int, int]] = []
-    for d, e, t in data.index:
+    copies: dict[tuple[int, int], np.ndarray] = {}  # per episode: copies of each of its frames
+    for d, e in dict.fromkeys((d, e) for d, e, _ in data.index):
         ds = data.datasets[d]
         ep = ds.episodes[e]
-        end, _ = interpolate_actions(ep["action"], np.array([t / ds.fps + horizon_s]), ds.fps)
-        moved = float(np.linalg.norm(end[0, :3] - ep["observation.state"][t][:3]))
-        index += [(d, e, t)] * (1 + min(max_repeat - 1, int(moved / scale_m)))
-    data.index = index
+        end, _ = interpolate_actions(ep["action"], np.arange(ep.length) / ds.fps + horizon_s, ds.fps)
+        moved = np.linalg.norm(end[:, :3] - ep["observation.state"][:, :3], axis=1)
+        copies[(d, e)] = 1 + np.minimum(max_repeat - 1, (moved / scale_m).astype(int))
+    data.index = [(d, e, t) for d, e, t in data.index for _ in range(int(copies[(d, e)][t]))]
     return data
 
 
