@@ -234,6 +234,40 @@ def test_push_wrench_is_expressed_in_sigma_and_z_follows_the_force() -> None:
     assert not np.any(zeroed.wrench_pre_lead * (1 - zeroed.mask_pre_lead))
 
 
+def test_isotropic_mask_labels_the_tcp_frame_and_keeps_the_sideways_push() -> None:
+    """With S = fx fy fz (isotropic gains), Σ changes nothing: the label is Σ = TCP and Ŵ the measured
+    force in the TCP frame, so a push tilted sideways (a rim slide) stays a sideways Ŵ, not a tilted Σ."""
+    tilted = [Seg(30), Seg(120, M.ANCHORING, force=(2.0, -1.5, 4.0)), Seg(30)]
+    demo = synth(tilted, seed=5)
+    cfg = replace(CONFIG, anchoring_mask=(1, 1, 1, 0, 0, 0))
+    per_patch = recover_labels(demo.pose, demo.twist, demo.wrench, cfg)
+    iso = recover_labels(demo.pose, demo.twist, demo.wrench, replace(cfg, isotropic_tcp_frame=True))
+    push = _interior(demo.mode) & (demo.mode == M.ANCHORING)
+    assert np.all(iso.mode[push] == M.ANCHORING)
+    np.testing.assert_allclose(iso.frame_pre_lead[push], np.broadcast_to(np.eye(3), (push.sum(), 3, 3)))
+    np.testing.assert_allclose(iso.wrench_pre_lead[push, :3], demo.wrench[push, :3], atol=1e-9)
+    assert np.median(np.abs(iso.wrench_pre_lead[push, 0])) > 1.5
+    # Without it Σ's z follows the force and the sideways part is (mostly) gone from Ŵ.
+    assert np.median(np.abs(per_patch.wrench_pre_lead[push, 0])) < 0.5
+    # Both describe the same base-frame command, Σ Ŵ.
+    w_a = np.einsum("tij,tj->ti", per_patch.frame_pre_lead[push], per_patch.wrench_pre_lead[push, :3])
+    np.testing.assert_allclose(w_a, iso.wrench_pre_lead[push, :3], atol=1e-9)
+
+
+def test_wrench_lead_labels_each_contact_step_with_the_next_measurement() -> None:
+    demo = synth([Seg(30), Seg(60, M.ANCHORING, force=(0.0, 0.0, 6.0)), Seg(30)], seed=6)
+    plain = recover_labels(demo.pose, demo.twist, demo.wrench, CONFIG)
+    led = recover_labels(demo.pose, demo.twist, demo.wrench, replace(CONFIG, wrench_lead_steps=1))
+    contact = np.flatnonzero(led.contact)
+    first, last = contact[0], contact[-1]
+    w_tcp = np.einsum("tij,tj->ti", led.frame_pre_lead, led.wrench_pre_lead[:, :3])
+    np.testing.assert_allclose(w_tcp[first:last], demo.wrench[first + 1 : last + 1, :3], atol=1e-9)
+    np.testing.assert_allclose(w_tcp[last], demo.wrench[last, :3], atol=1e-9)  # clipped at the run's end
+    np.testing.assert_array_equal(led.mask_pre_lead, plain.mask_pre_lead)  # only Ŵ moves
+    with pytest.raises(ConfigError, match="wrench_lead_steps"):
+        replace(CONFIG, wrench_lead_steps=-1)
+
+
 def test_pivoting_asks_for_zero_force() -> None:
     demo = synth(SCENARIOS["pivoting"], seed=4)
     rec = recover_labels(demo.pose, demo.twist, demo.wrench, CONFIG)

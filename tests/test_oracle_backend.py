@@ -109,6 +109,23 @@ def test_oracle_alone_reaches_the_hole_and_runs_through_stages_and_eval(tmp_path
     train_force_policy_stage(
         tmp_path / "s2", [demos], tmp_path / "s3", config=policy_cfg, show_progress=False
     )
+    # The diagnostic label source: the sim expert's own commands instead of labels recovered from the wrench.
+    from fp2.datasets import load_episode_arrays
+    from fp2.labels import label_config_for
+    from fp2.labels.expert import EXPERT_KEYS, expert_labels
+
+    episode = load_episode_arrays(demos, keys=EXPERT_KEYS)[0]
+    labels = expert_labels(episode, label_config_for("insert_peg"))
+    pushed = labels.mask_pre_lead[:, 2] > 0
+    assert pushed.any() and np.allclose(labels.wrench_pre_lead[pushed], episode["expert.wrench"][pushed])
+    assert not labels.wrench_pre_lead[~labels.contact].any()
+    expert_cfg = replace(policy_cfg, label_source="expert")
+    train_force_policy_stage(
+        tmp_path / "s2", [demos], tmp_path / "s3x", config=expert_cfg, show_progress=False
+    )
+    assert (tmp_path / "s3x" / "report.json").exists()
+    with pytest.raises(ConfigError, match="label_source"):
+        replace(policy_cfg, label_source="teleop")
     layout = {"task": "insert_peg", "demos": {"insert_peg": str(demos)}, "adapted": "s1", "compressor": "s2",
               "force_policies": {"fp2": "s3"}}  # fmt: skip
     (tmp_path / RUN_FILE).write_text(json.dumps(layout))

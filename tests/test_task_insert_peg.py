@@ -141,3 +141,76 @@ def test_expert_action_is_one_update_per_step_and_idle_arm_is_a_position_error(
         env.step(env.hold_action())
     assert not env.is_success() and not env.reached_contact_phase()
     assert env.failure_category() == "position_error" and env.failure_category() in FAILURE_CATEGORIES
+
+
+def _rim_wrench(cop_xy_m: tuple[float, float], fz_n: float) -> np.ndarray:
+    """Robot-on-environment wrench about the TCP of a push (0, 0, −F) carried at ``cop_xy_m`` (base frame)."""
+    f = np.array([0.0, 0.0, -fz_n])
+    return np.r_[f, np.cross([*cop_xy_m, 0.0], f)]
+
+
+def _regulate(regulator: object, pose: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+    """One regulator step on ``wrench``: its push (base x, base y, along the peg axis), N; S = fx fy fz."""
+    from fp2_plugins.mujoco.regulation import Measurement
+
+    reg = regulator.act(Measurement(2.0, pose, np.zeros(6), wrench, wrench, 1.0), pose)  # type: ignore[attr-defined]
+    if not wrench.any():
+        return np.zeros(3)
+    np.testing.assert_array_equal(reg.selection, [1, 1, 1, 0, 0, 0])
+    return np.array([reg.wrench[0], -reg.wrench[1], reg.wrench[2]])  # TCP x = base x, TCP y = −base y
+
+
+def _on_the_top_face(search: str) -> tuple[object, np.ndarray, object]:
+    e = make_env([f"expert.search={search}"], render_images=False)
+    try:
+        e.reset(seed=SEED)
+        world, cfg, regulator = e.visible_world(), e.task_config.expert, e.make_regulator()
+    finally:
+        e.close()
+    pose = np.r_[world.hole_xy_m, world.top_z_m + 1e-4, 0.0, 1.0, 0.0, 0.0]
+    _regulate(regulator, pose, np.zeros(6))  # past the plan's descent start: the contact phases come next
+    return regulator, pose, cfg
+
+
+def test_linear_rim_search_is_a_linear_law_of_the_torque_pushing_away_from_the_support() -> None:
+    """A peg carried off-axis (the rim holds it on the side away from the hole) is pushed the other way, in
+    proportion to the torque, bounded; a centred support gives a pure axial push; the sign reverses with r."""
+    from fp2_plugins.mujoco.tasks.insert_peg_expert import PegExpertConfig
+
+    assert PegExpertConfig().search == "bounded"  # the default; see the module docstring
+    with pytest.raises(ValueError, match="search"):
+        PegExpertConfig(search="spiral")
+    regulator, pose, cfg = _on_the_top_face("linear")
+    gain, press = cfg.torque_gain_n_per_nm, cfg.press_n
+    push = _regulate(regulator, pose, _rim_wrench((0.0005, 0.0), 4.0))  # τ = 2 mN m: 0.66 N sideways
+    np.testing.assert_allclose(push, [-gain * 0.0005 * 4.0, 0.0, press], atol=1e-9)
+    push = _regulate(regulator, pose, _rim_wrench((-0.003, 0.003), 4.0))  # big torque: bounded push
+    np.testing.assert_allclose(push[:2], cfg.lateral_max_n * np.array([1.0, -1.0]) / np.sqrt(2.0), atol=1e-9)
+    assert regulator.phase_name == "search"  # type: ignore[attr-defined]
+    push = _regulate(regulator, pose, _rim_wrench((0.0, 0.0), 4.0))
+    np.testing.assert_allclose(push, [0.0, 0.0, press], atol=1e-9)
+
+
+def test_reactive_rim_search_pushes_away_from_the_support_and_reverses_across_the_hole() -> None:
+    """The reactive law: a centre of pressure r = (τy, −τx) / f_z off the axis means a light press and a
+    sideways push the other way; when r flips, so does the push; a centred support means push along z."""
+    regulator, pose, cfg = _on_the_top_face("reactive")
+    push = _regulate(regulator, pose, _rim_wrench((0.003, 0.0), 10.0))
+    np.testing.assert_allclose(push, [-cfg.slide_force_n, 0.0, cfg.slide_press_n], atol=1e-9)
+    assert regulator.phase_name == "search"  # type: ignore[attr-defined]
+    push = _regulate(regulator, pose, _rim_wrench((-0.002, -0.002), 10.0))  # crossed the hole
+    np.testing.assert_allclose(push[:2], cfg.slide_force_n * np.array([1.0, 1.0]) / np.sqrt(2.0), atol=1e-9)
+    push = _regulate(regulator, pose, _rim_wrench((0.0005, 0.0), 10.0))  # centred: push in
+    np.testing.assert_allclose(push, [0.0, 0.0, cfg.insert_force_n], atol=1e-9)
+    assert regulator.phase_name == "insert"  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("search", ["bounded", "linear", "reactive"])
+def test_every_rim_search_inserts_over_seeds(search: str) -> None:
+    e = make_env([f"expert.search={search}"], render_images=False)
+    try:
+        wins = sum(run_expert(e, seed).success for seed in range(400, 412))
+    finally:
+        e.close()
+    # Seeds 100-199 on the dev CPU: bounded 100, reactive 99, linear 96 of 100.
+    assert wins >= 9

@@ -21,8 +21,9 @@ import torch
 STATS_KEYS = ("wrench_mean", "wrench_std", "proprio_mean", "proprio_std")
 
 # Floors on the std so that a channel that barely moved in the demos (e.g. constant orientation)
-# does not blow up at test time: force 0.5 N, torque 0.05 Nm, position 1 mm, quaternion / gripper 0.01.
-_WRENCH_STD_FLOOR = (0.5, 0.5, 0.5, 0.05, 0.05, 0.05)
+# does not blow up at test time: force 0.5 N, torque 0.01 Nm (a peg on a rim reads ~0.03 Nm, which is
+# where the hole is: a 0.05 floor hid it), position 1 mm, quaternion / gripper 0.01.
+_WRENCH_STD_FLOOR = (0.5, 0.5, 0.5, 0.01, 0.01, 0.01)
 _PROPRIO_STD_FLOOR = (1e-3, 1e-3, 1e-3, 1e-2, 1e-2, 1e-2, 1e-2, 1e-2)
 
 

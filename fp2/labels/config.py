@@ -76,12 +76,23 @@ class LabelConfig:
             contact's z faster than this keep its label (the peg dropping into its bore, a plug running
             on past a detent: the operator is still pushing, into a void); 0 disables.
         lead_horizon_steps: the lead-the-switch horizon (steps at ``rate_hz``).
+        wrench_lead_steps: Ŵ at a contact step is the wrench measured this many steps later in the same
+            contact (the run's last step near its end). A step's observation is read *before* its command
+            is sent, and in stiff contact the force loop settles within the step, so the wrench that
+            step's command applied is the *next* sample's: with 1 the label is (nearly) the operator's
+            command. With 0 the label is the very measurement π_F reads, which it can learn to copy back
+            (a neutral loop that never starts a new push, e.g. Insert Peg's sideways push on the rim).
         release_fraction: a contact step's target is release once the contact fraction over the
             coming horizon falls below this.
         position_axes_wrench: Ŵ on position-controlled axes in contact: ``"measured"`` keeps the
             measured reaction wrench (what ``fp2.force_policy.loss`` expects there: a mispredicted S
             bit then holds the present force instead of yielding), ``"zero"`` zeroes them.
         pivot_zero_force: pivoting asks for zero force on x, y, z (compliance around the pivot).
+        isotropic_tcp_frame: where S selects fx, fy, fz alike and tx, ty, tz alike (an insertion pushed
+            with S = fx fy fz, all six, pivoting), no choice of Σ changes what the law does (its gains are
+            the same on every axis of a block), so Σ is not identifiable from a demo: label it the TCP
+            frame there and let Ŵ carry the measured wrench's direction (a rim slide's sideways push)
+            instead of a per-patch frame π_F would have to learn to tilt step by step.
         sliding_mask / screwing_mask / pivoting_mask / anchoring_mask: S of each contact mode over
             ``[fx fy fz tx ty tz]`` (defaults: :data:`MODE_MASKS`, the note's convention); a task whose
             controller means e.g. "push on z, comply in x/y" while inserting sets its own.
@@ -107,9 +118,11 @@ class LabelConfig:
     refine_boundaries: bool = True
     push_through_speed_mps: float = 0.0
     lead_horizon_steps: int = 40
+    wrench_lead_steps: int = 0
     release_fraction: float = 0.5
     position_axes_wrench: Literal["measured", "zero"] = "measured"
     pivot_zero_force: bool = True
+    isotropic_tcp_frame: bool = False
     sliding_mask: tuple[int, ...] = (0, 0, 1, 0, 0, 0)
     screwing_mask: tuple[int, ...] = (0, 0, 1, 0, 0, 1)
     pivoting_mask: tuple[int, ...] = (1, 1, 1, 0, 0, 0)
@@ -131,6 +144,8 @@ class LabelConfig:
             raise ConfigError(f"LabelConfig.patch_steps: expected ≥ 1, got {self.patch_steps}")
         if self.min_run_patches < 1:
             raise ConfigError(f"LabelConfig.min_run_patches: expected ≥ 1, got {self.min_run_patches}")
+        if self.wrench_lead_steps < 0:
+            raise ConfigError(f"LabelConfig.wrench_lead_steps: expected ≥ 0, got {self.wrench_lead_steps}")
         if self.lead_horizon_steps < 0:
             raise ConfigError(f"LabelConfig.lead_horizon_steps: expected ≥ 0, got {self.lead_horizon_steps}")
         if self.push_through_speed_mps < 0:
@@ -202,7 +217,8 @@ TASK_LABEL_CONFIGS: dict[str, LabelConfig] = {
         anchoring_mask=_PUSH_XYZ,
     ),
     # Tight peg: pressed with S = fx, fy, fz, slid on the rim with S = fz; it drops into the bore
-    # after a 2-6 N touch (push-through), so the contact threshold is low.
+    # after a 2-6 N touch (push-through), so the contact threshold is low. (isotropic_tcp_frame and
+    # wrench_lead_steps were measured here and did not help π_F: docs/results.md.)
     "insert_peg": LabelConfig(
         force_threshold_n=2.0,
         torque_threshold_nm=1.0,

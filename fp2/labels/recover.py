@@ -186,6 +186,18 @@ def _hold_pushed_wrench(
             wrench_sigma[a:b] = np.median(source, axis=0)
 
 
+def _applied_wrench(wrench: np.ndarray, contact: np.ndarray, lead: int) -> np.ndarray:
+    """``(T, 6)``: per contact step, the wrench measured ``lead`` steps later in the same contact run
+    (clipped at the run's last step): what the step's command applied (see ``wrench_lead_steps``)."""
+    if lead <= 0:
+        return wrench
+    index = np.arange(len(wrench))
+    for a, b in runs_of(contact):
+        if contact[a]:
+            index[a:b] = np.minimum(index[a:b] + lead, b - 1)
+    return wrench[index]
+
+
 def _push_frame(before: np.ndarray, vel: np.ndarray, config: LabelConfig) -> np.ndarray:
     """Σ of a push-through: z along the mean velocity (in force mode against nothing, the TCP moves
     along the commanded push), x as close to the previous Σ's x as possible."""
@@ -248,11 +260,15 @@ def recover_labels(
         if pushed[a] and a > 0:
             frame[a:b] = _push_frame(frame[a - 1], twist_arr[a:b, :3], config)
     mask = masks_of(mode, config)
+    if config.isotropic_tcp_frame:
+        isotropic = (mask[:, :3] == mask[:, :1]).all(axis=1) & (mask[:, 3:] == mask[:, 3:4]).all(axis=1)
+        frame[contact & isotropic] = np.eye(3)
     rot_t = np.swapaxes(frame, -1, -2)
+    applied = _applied_wrench(wrench_arr, contact, config.wrench_lead_steps)
     wrench_sigma = np.concatenate(
         [
-            np.einsum("tij,tj->ti", rot_t, wrench_arr[:, :3]),
-            np.einsum("tij,tj->ti", rot_t, wrench_arr[:, 3:]),
+            np.einsum("tij,tj->ti", rot_t, applied[:, :3]),
+            np.einsum("tij,tj->ti", rot_t, applied[:, 3:]),
         ],
         axis=1,
     )
@@ -264,17 +280,33 @@ def recover_labels(
     wrench_sigma[~contact] = 0.0
     _hold_pushed_wrench(wrench_sigma, contact, pushed, config.patch_steps)
 
+    return labels_with_targets(frame, mask, wrench_sigma, contact, mode, confidence, config, lead=lead)
+
+
+def labels_with_targets(
+    frame: np.ndarray,
+    mask: np.ndarray,
+    wrench: np.ndarray,
+    contact: np.ndarray,
+    mode: np.ndarray,
+    confidence: np.ndarray,
+    config: LabelConfig,
+    *,
+    lead: bool,
+) -> RecoveredLabels:
+    """:class:`RecoveredLabels` of what a demo did per step (``frame (T, 3, 3)``, ``mask``, ``wrench``
+    ``(T, 6)``, ``contact``, ``mode``, ``confidence``), with training targets lead-shifted when ``lead``."""
     if lead:
         frame_t, mask_t, wrench_t = lead_the_switch(
             contact,
             frame,
             mask,
-            wrench_sigma,
+            wrench,
             horizon=config.lead_horizon_steps,
             release_fraction=config.release_fraction,
         )
     else:
-        frame_t, mask_t, wrench_t = frame.copy(), mask.copy(), wrench_sigma.copy()
+        frame_t, mask_t, wrench_t = frame.copy(), mask.copy(), wrench.copy()
     return RecoveredLabels(
         frame=frame_t,
         frame_6d=frames_to_6d(frame_t),
@@ -286,6 +318,6 @@ def recover_labels(
         frame_pre_lead=frame,
         frame_6d_pre_lead=frames_to_6d(frame),
         mask_pre_lead=mask,
-        wrench_pre_lead=wrench_sigma,
+        wrench_pre_lead=wrench,
         lead=lead,
     )

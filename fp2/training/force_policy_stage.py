@@ -39,6 +39,7 @@ from fp2.training.loop import TrainConfig, clear_resume, train
 from fp2.training.token_cache import TokenCache
 from fp2.training.train_config import FORCE_POLICY_TRAIN
 
+LABEL_SOURCES = ("recovered", "expert")
 STAGE3_FILE = "fp2_stage3.json"  # π_F's provenance: variant, its ψ and fingerprints (read by fp2 eval)
 
 
@@ -49,11 +50,16 @@ class ForcePolicyStageConfig:
     latency_frames: int = 5  # 0.1 s: RFM + ψ output usable this many frames after its observation
     held_out_fraction: float = 0.2
     label_task: str | None = None  # label config preset; None = infer from the dataset's instruction
+    # "recovered": from the measured wrench (stored labels when the dataset has them); "expert": a sim
+    # dataset's own expert.* commands (fp2.labels.expert: a diagnostic, real demos have none)
+    label_source: str = "recovered"
     regen_horizon: int = 16
     train: TrainConfig = FORCE_POLICY_TRAIN
 
     def __post_init__(self) -> None:
         require_range(self, held_out_fraction=(0.0, 1.0), history_steps=(1, None), latency_frames=(0, None))
+        if self.label_source not in LABEL_SOURCES:
+            raise ConfigError(f"label_source={self.label_source!r}: expected one of {LABEL_SOURCES}")
         if self.variant not in FORCE_POLICY_VARIANTS:
             raise ConfigError(
                 f"--variant {self.variant}: unknown force-policy variant; "
@@ -90,12 +96,21 @@ def _label_config(task: str | None, instruction: str) -> Any:
     return LabelConfig()
 
 
-def _episode_labels(root: Path, episodes: list, task: str | None) -> list[Any]:
-    """Stored labels when the dataset has them (the ``fp2_labels/`` side-car, else ``label.*`` features
-    written by ``fp2 labels --out``), otherwise recovered here."""
+def _episode_labels(root: Path, episodes: list, task: str | None, source: str = "recovered") -> list[Any]:
+    """``source="expert"``: the sim expert's commands (:mod:`fp2.labels.expert`). Otherwise stored labels
+    when the dataset has them (the ``fp2_labels/`` side-car, else ``label.*`` features written by
+    ``fp2 labels --out``), else recovered here."""
     from fp2.labels import labels_dir, load_labels
     from fp2.labels.evaluate import recover_episode
     from fp2.labels.features import read_label_features
+
+    if source == "expert":
+        from fp2.datasets import dataset_task, load_episode_arrays
+        from fp2.labels.expert import EXPERT_KEYS, expert_labels
+
+        arrays = {ep.episode_index: ep for ep in load_episode_arrays(root, keys=EXPERT_KEYS)}
+        cfg = _label_config(task or dataset_task(root), episodes[0].task if episodes else "")
+        return [expert_labels(arrays[ep.episode_index], cfg) for ep in episodes]
 
     stored = load_labels(root) if labels_dir(root).exists() else read_label_features(root)
     if stored is not None:
@@ -249,7 +264,7 @@ def train_force_policy_stage(
         )
         require_wrench(ld.episodes)
         loaded.append(ld)
-        labels = _episode_labels(root, ld.episodes, config.label_task)
+        labels = _episode_labels(root, ld.episodes, config.label_task, config.label_source)
         for e, (ep, lab) in enumerate(zip(ld.episodes, labels, strict=True)):
             steps = cache.samples_of(d, e)
             if not steps:

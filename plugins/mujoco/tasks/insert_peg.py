@@ -15,7 +15,8 @@ every world. The camera-only reference (straight down onto the *nominal* hole) r
 floor ("excess_force_jam"). What the cameras cannot see goes through (Σ, S, Ŵ): the regulator pushes along
 the hole axis in force mode with x/y compliant (0 N) so the chamfer centres the peg, and on the flat rim
 slides the peg towards the hole in force mode, in the direction the averaged F/T torque gives, for a
-bounded distance (see :mod:`.insert_peg_expert`). The reference motion never depends on the hidden offset.
+bounded distance (see :mod:`.insert_peg_expert`, which also has two memoryless alternatives). The
+reference motion never depends on the hidden offset.
 
 Randomisation. Nominal (visible, from ``rng``): hole position on the table, start pose. Unobservable
 (``unobservable_rng``): a ``hole_offset_range_m`` hole offset in a random direction, ±``top_height_jitter_m``

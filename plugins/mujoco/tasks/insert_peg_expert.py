@@ -17,15 +17,30 @@ the orientation keeps the peg axis vertical. Replayed with S = 0 in a world whos
 lands on the rim and presses ever harder ("excess_force_jam").
 
 :class:`PegRegulator` (phases :data:`PHASES`): ``approach`` / ``descend`` in position mode (as the plan
-moves) until the F/T reads touch-down; ``insert``: Σ = TCP frame (z = peg axis into the hole), S = fx fy fz,
-Ŵ = ``insert_force_n`` along z and 0 N sideways, so the chamfer centres the peg; ``search``: the peg sat on
-the flat rim for ``rim_wait_s`` without dropping in — the F/T torque averaged over the last ``rim_feel_s``
-points away from the hole (the rim carries the peg on the side away from it), so the peg *slides* towards
-the hole in force mode (Ŵ = ``slide_force_n`` towards it and ``slide_press_n`` down), stopped after
-``slide_travel_m`` of measured travel (or as soon as it drops in), then pushes and feels again; ``hold``:
-seated (deep and still), it keeps pushing with ``hold_force_n``, x/y compliant. A bounded slide works where
-an unbounded one slides past the hole; the offsets (1–2 mm) lie beyond clearance + chamfer (0.95 mm), so
-most episodes need one slide.
+moves) until the F/T reads touch-down; then Σ = TCP frame (z = peg axis into the hole), S = fx fy fz, and Ŵ
+by the rim search of ``search``:
+
+* ``"bounded"`` (the default): push for ``rim_wait_s``; on a flat rim the F/T torque averaged over the last
+  ``rim_feel_s`` gives the direction away from the hole, and the peg slides the other way in force mode
+  (Ŵ = ``slide_force_n`` towards it and ``slide_press_n`` down) for at most ``slide_travel_m`` of measured
+  travel, then pushes and feels again (an unbounded latched slide slides past the hole).
+* ``"linear"``: one linear law of the measured torque throughout the contact. The robot-on-environment
+  torque about the TCP, τ = r × f with the support's centre r, gives r ∝ (τy, −τx); the lateral push is
+  ``−torque_gain_n_per_nm · (τy, −τx)`` (optionally low-passed over ``torque_filter_s``, bounded by
+  ``lateral_max_n``), the axial push ``press_n``: no phases, timers or latched directions.
+* ``"reactive"``: a threshold on the centre of pressure r = (τy, −τx) / f_z: beyond ``slide_cop_m`` off the
+  axis the peg is pressed lightly (``slide_press_n``) and pushed the other way (``slide_force_n``), else
+  pushed along z with ``insert_force_n``.
+
+``hold``: seated (deep and still), it keeps pushing (``hold_force_n``; ``press_n`` under the linear law).
+The offsets (1–2 mm) lie beyond clearance + chamfer (0.95 mm), so almost every episode searches.
+
+Why three laws (measured, docs/results.md, "Insert Peg's rim search and π_F"): all three insert (expert
+SR over seeds 100–199: bounded 1.00, reactive 0.99, linear 0.96), and the two memoryless ones were written
+so that π_F, which sees only the last 0.5 s of wrench and pose, would not need the bounded search's timers
+and latched direction. They did not help it: oracle + FP2 on insert_peg (25 worlds) reached 0.32 with the
+bounded law, 0.00–0.16 with the reactive one and 0.00–0.36 with the linear one (the upper figure trained
+on the expert's own labels). The bounded law stays the default; the others are there to measure against.
 """
 
 from __future__ import annotations
@@ -39,6 +54,7 @@ import numpy as np
 from fp2_plugins.mujoco.regulation import Measurement, Regulation
 
 PHASES: tuple[str, ...] = ("approach", "descend", "insert", "search", "hold")
+SEARCH_LAWS: tuple[str, ...] = ("bounded", "linear", "reactive")
 DOWN_QUAT = np.array([0.0, 1.0, 0.0, 0.0])
 """TCP orientation with its z axis (the peg axis) pointing straight down, x along the base x."""
 _FORCE_XYZ = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
@@ -168,9 +184,19 @@ class PegExpertConfig:
     slide_travel_m: float = 0.0025  # a slide stops after this much measured lateral travel ...
     slide_max_s: float = 0.6  # ... or after this long
     min_torque_nm: float = 0.003  # weaker torques give no direction
+    search: str = "bounded"  # "bounded": wait, feel, slide a bounded distance; "reactive": see PegRegulator
+    slide_cop_m: float = 0.0015  # reactive: slide while the support's centre lies this far off the axis
+    press_n: float = 4.0  # linear: the axial push, throughout the contact
+    torque_gain_n_per_nm: float = 330.0  # linear: lateral push per N m of rim torque (away from the support)
+    lateral_max_n: float = 5.0  # linear: bound on the lateral push
+    torque_filter_s: float = 0.0  # linear: time constant of a first-order low-pass on the torque (0: none)
     hold_force_n: float = 8.0  # seated: keep pressing (x/y compliant)
     seat_speed_mps: float = 0.002  # seated: slower than this ...
     seat_s: float = 0.1  # ... for this long
+
+    def __post_init__(self) -> None:
+        if self.search not in SEARCH_LAWS:
+            raise ValueError(f"PegExpertConfig.search={self.search!r}: expected one of {SEARCH_LAWS}")
 
 
 @dataclass(frozen=True)
@@ -261,6 +287,10 @@ class PegRegulator:
                 return Regulation.position()
         if pos[2] < self._z_touch - c.drop_m:
             self._entered = True
+        if c.search == "reactive":
+            return self._react(m, pos, fz, inside)
+        if c.search == "linear":
+            return self._linear(m, inside)
         if self.phase == 3:  # slide on the rim towards the hole, bounded by the measured travel
             travel = float(np.linalg.norm(pos[:2] - self._slide_from))
             if self._entered or travel >= c.slide_travel_m or self._t_s >= c.slide_max_s:
@@ -282,6 +312,51 @@ class PegRegulator:
             else:
                 return self._push(np.zeros(2), c.insert_force_n)
         return self._push(np.zeros(2), c.hold_force_n)
+
+    def _linear(self, m: Measurement, inside: bool) -> Regulation:
+        """Lateral push = −gain · (τy, −τx), bounded; axial push ``press_n``; a linear law of the torque."""
+        c = self.cfg
+        moment = np.array([float(m.wrench_base[4]), -float(m.wrench_base[3])])
+        alpha = 1.0 if c.torque_filter_s <= 0 else min(1.0, self.dt_s / c.torque_filter_s)
+        self._feel = self._feel + alpha * (moment - self._feel)
+        lateral = -c.torque_gain_n_per_nm * self._feel
+        norm = float(np.linalg.norm(lateral))
+        if norm > c.lateral_max_n:
+            lateral *= c.lateral_max_n / norm
+        speed = abs(float(m.tcp_twist[2]))
+        self._slow_s = self._slow_s + self.dt_s if speed < c.seat_speed_mps else 0.0
+        phase = 4 if (inside and self._slow_s >= c.seat_s) or self.phase == 4 else (3 if norm > 1.0 else 2)
+        if phase != self.phase:
+            self._enter(phase)
+        return self._push(lateral, c.press_n)
+
+    def _react(self, m: Measurement, pos: np.ndarray, fz: float, inside: bool) -> Regulation:
+        """The memoryless rim search: a function of this step's wrench (and of whether the peg is deep).
+
+        The support's centre of pressure about the TCP is r = (τy, −τx) / f_z (see :meth:`_start_slide`);
+        while the peg is pressed (f_z above touch-down) and r lies more than ``slide_cop_m`` off the peg
+        axis — on the flat rim, or on one side of the chamfer — it is pushed the other way, towards the
+        hole, with ``slide_force_n`` and pressed lightly (``slide_press_n``); otherwise it is pushed
+        along the axis with ``insert_force_n``, x/y compliant. Crossing the hole flips r, so the push
+        reverses by itself: no travel bound, no timer, nothing a learnt π_F must remember."""
+        c = self.cfg
+        if self.phase == 4:
+            return self._push(np.zeros(2), c.hold_force_n)
+        speed = abs(float(m.tcp_twist[2]))
+        self._slow_s = self._slow_s + self.dt_s if speed < c.seat_speed_mps else 0.0
+        if inside and self._slow_s >= c.seat_s:
+            self._enter(4)
+            return self._push(np.zeros(2), c.hold_force_n)
+        if not inside and fz > c.contact_force_n:
+            cop = np.array([float(m.wrench_base[4]), -float(m.wrench_base[3])]) / fz
+            dist = float(np.linalg.norm(cop))
+            if dist > c.slide_cop_m:
+                if self.phase != 3:
+                    self._enter(3)
+                return self._push(-c.slide_force_n * cop / dist, c.slide_press_n)
+        if self.phase != 2:
+            self._enter(2)
+        return self._push(np.zeros(2), c.insert_force_n)
 
     def _push(self, lateral_base_n: np.ndarray, down_n: float) -> Regulation:
         """Σ = TCP frame, S = fx fy fz, Ŵ = ``down_n`` along the peg axis + a lateral base-frame (x, y) force.
