@@ -38,8 +38,8 @@ The offsets (1–2 mm) lie beyond clearance + chamfer (0.95 mm), so almost every
 Why three laws (measured, docs/results.md, "Insert Peg's rim search and π_F"): all three insert (expert
 SR over seeds 100–199: bounded 1.00, reactive 0.99, linear 0.96), and the two memoryless ones were written
 so that π_F, which sees only the last 0.5 s of wrench and pose, would not need the bounded search's timers
-and latched direction. They did not help it: oracle + FP2 on insert_peg (25 worlds) reached 0.32 with the
-bounded law, 0.00–0.16 with the reactive one and 0.00–0.36 with the linear one (the upper figure trained
+and latched direction. They did not help it: oracle + FP2 on insert_peg (25 worlds) reached up to 0.32 with
+the bounded law, 0.00–0.04 with the reactive one and 0.00–0.36 with the linear one (the upper figure trained
 on the expert's own labels). The bounded law stays the default; the others are there to measure against.
 """
 
