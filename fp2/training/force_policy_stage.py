@@ -100,23 +100,19 @@ def _episode_labels(root: Path, episodes: list, task: str | None, source: str = 
     """``source="expert"``: the sim expert's commands (:mod:`fp2.labels.expert`). Otherwise stored labels
     when the dataset has them (the ``fp2_labels/`` side-car, else ``label.*`` features written by
     ``fp2 labels --out``), else recovered here."""
+    from fp2.datasets import dataset_task
     from fp2.labels import labels_dir, load_labels
     from fp2.labels.evaluate import recover_episode
     from fp2.labels.features import read_label_features
 
-    if source == "expert":
-        from fp2.datasets import dataset_task, load_episode_arrays
-        from fp2.labels.expert import EXPERT_KEYS, expert_labels
+    if source == "expert":  # the episodes already hold every float feature, expert.* among them
+        from fp2.labels.expert import expert_labels
 
-        arrays = {ep.episode_index: ep for ep in load_episode_arrays(root, keys=EXPERT_KEYS)}
-        cfg = _label_config(task or dataset_task(root), episodes[0].task if episodes else "")
-        return [expert_labels(arrays[ep.episode_index], cfg) for ep in episodes]
-
+        task = task or dataset_task(root)
+        return [expert_labels(ep, _label_config(task, ep.task)) for ep in episodes]
     stored = load_labels(root) if labels_dir(root).exists() else read_label_features(root)
     if stored is not None:
         return [stored[ep.episode_index] for ep in episodes]
-    from fp2.datasets import dataset_task
-
     task = task or dataset_task(root)
     return [recover_episode(ep, _label_config(task, ep.task), lead=True) for ep in episodes]
 

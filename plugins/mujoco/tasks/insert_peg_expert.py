@@ -211,6 +211,11 @@ class PegVisibleWorld:
     dt_s: float
 
 
+def _support_moment(m: Measurement) -> np.ndarray:
+    """(τy, −τx) of the measured base-frame torque about the TCP: ∝ the support's centre (r = it / f_z)."""
+    return np.array([float(m.wrench_base[4]), -float(m.wrench_base[3])])
+
+
 def _min_jerk(tau: float) -> float:
     t = min(max(tau, 0.0), 1.0)
     return t * t * t * (10.0 - 15.0 * t + 6.0 * t * t)
@@ -257,6 +262,7 @@ class PegRegulator:
         self._entered = False
         self._slow_s = 0.0
         self._feel = np.zeros(2)  # summed support-centroid moments (τy, −τx) while pressing on the rim
+        self._moment_lp = np.zeros(2)  # the linear law's low-passed (τy, −τx)
         self._slide_dir = np.zeros(2)
         self._slide_from = np.zeros(2)
         self._blind_slides = 0
@@ -288,7 +294,7 @@ class PegRegulator:
         if pos[2] < self._z_touch - c.drop_m:
             self._entered = True
         if c.search == "reactive":
-            return self._react(m, pos, fz, inside)
+            return self._react(m, fz, inside)
         if c.search == "linear":
             return self._linear(m, inside)
         if self.phase == 3:  # slide on the rim towards the hole, bounded by the measured travel
@@ -302,35 +308,37 @@ class PegRegulator:
         if self.phase == 2:
             if not self._entered:
                 if self._t_s > c.rim_wait_s - c.rim_feel_s:
-                    self._feel += (float(m.wrench_base[4]), -float(m.wrench_base[3]))
+                    self._feel += _support_moment(m)
                 if self._t_s >= c.rim_wait_s:
                     return self._start_slide(m, pos)
-            speed = abs(float(m.tcp_twist[2]))
-            self._slow_s = self._slow_s + self.dt_s if speed < c.seat_speed_mps else 0.0
-            if self._entered and self._slow_s >= c.seat_s and inside:
+            if self._still(m) and self._entered and inside:
                 self._enter(4)
             else:
                 return self._push(np.zeros(2), c.insert_force_n)
         return self._push(np.zeros(2), c.hold_force_n)
 
+    def _still(self, m: Measurement) -> bool:
+        """Count this step towards "seated": slower than ``seat_speed_mps`` along z for ``seat_s``."""
+        slow = abs(float(m.tcp_twist[2])) < self.cfg.seat_speed_mps
+        self._slow_s = self._slow_s + self.dt_s if slow else 0.0
+        return self._slow_s >= self.cfg.seat_s
+
     def _linear(self, m: Measurement, inside: bool) -> Regulation:
         """Lateral push = −gain · (τy, −τx), bounded; axial push ``press_n``; a linear law of the torque."""
         c = self.cfg
-        moment = np.array([float(m.wrench_base[4]), -float(m.wrench_base[3])])
         alpha = 1.0 if c.torque_filter_s <= 0 else min(1.0, self.dt_s / c.torque_filter_s)
-        self._feel = self._feel + alpha * (moment - self._feel)
-        lateral = -c.torque_gain_n_per_nm * self._feel
+        self._moment_lp = self._moment_lp + alpha * (_support_moment(m) - self._moment_lp)
+        lateral = -c.torque_gain_n_per_nm * self._moment_lp
         norm = float(np.linalg.norm(lateral))
         if norm > c.lateral_max_n:
             lateral *= c.lateral_max_n / norm
-        speed = abs(float(m.tcp_twist[2]))
-        self._slow_s = self._slow_s + self.dt_s if speed < c.seat_speed_mps else 0.0
-        phase = 4 if (inside and self._slow_s >= c.seat_s) or self.phase == 4 else (3 if norm > 1.0 else 2)
+        still = self._still(m)
+        phase = 4 if (inside and still) or self.phase == 4 else (3 if norm > 1.0 else 2)
         if phase != self.phase:
             self._enter(phase)
         return self._push(lateral, c.press_n)
 
-    def _react(self, m: Measurement, pos: np.ndarray, fz: float, inside: bool) -> Regulation:
+    def _react(self, m: Measurement, fz: float, inside: bool) -> Regulation:
         """The memoryless rim search: a function of this step's wrench (and of whether the peg is deep).
 
         The support's centre of pressure about the TCP is r = (τy, −τx) / f_z (see :meth:`_start_slide`);
@@ -342,13 +350,11 @@ class PegRegulator:
         c = self.cfg
         if self.phase == 4:
             return self._push(np.zeros(2), c.hold_force_n)
-        speed = abs(float(m.tcp_twist[2]))
-        self._slow_s = self._slow_s + self.dt_s if speed < c.seat_speed_mps else 0.0
-        if inside and self._slow_s >= c.seat_s:
+        if self._still(m) and inside:
             self._enter(4)
             return self._push(np.zeros(2), c.hold_force_n)
         if not inside and fz > c.contact_force_n:
-            cop = np.array([float(m.wrench_base[4]), -float(m.wrench_base[3])]) / fz
+            cop = _support_moment(m) / fz
             dist = float(np.linalg.norm(cop))
             if dist > c.slide_cop_m:
                 if self.phase != 3:
