@@ -71,6 +71,46 @@ def test_folded_forward_matches_naive(b, s, dim, d, heads, blocks, final_norm, n
     torch.testing.assert_close(z_fast, z_naive, atol=1e-5, rtol=0)
 
 
+def _attend_reference(keys, tokens, mask, eps):
+    """float64 textbook version of :func:`fp2.compressor.kernels.attend` (LN stats, softmax, pooling)."""
+    t = tokens.double()
+    mean = t.mean(-1, keepdim=True)
+    rstd = (t.var(-1, unbiased=False, keepdim=True) + eps).rsqrt()
+    k = keys.double()
+    scores = ((t @ k.T) - mean * k.sum(-1)) * rstd  # (B, S, H)
+    attn = scores.masked_fill(~mask[..., None], float("-inf")).softmax(dim=1) * rstd
+    return torch.einsum("bsh,bsd->bhd", attn, t) - torch.einsum("bsh,bsi->bhi", attn, mean)
+
+
+@pytest.mark.parametrize(("s", "heads"), [(5, 3), (31, 4), (70, 8), (97, 6)])
+def test_fused_token_pass_matches_the_textbook_computation(s: int, heads: int) -> None:
+    """The one-read-per-block kernel: tiles (S not a multiple of the tile or of 4), head padding, padding,
+    and a running max that grows late (the last valid token matches the keys best: its tile rescales)."""
+    from fp2.compressor import kernels
+
+    gen = torch.Generator().manual_seed(s)
+    tokens = torch.randn(2, s, 40, generator=gen) + 0.2 * torch.randn(2, s, 1, generator=gen)
+    keys = 0.3 * torch.randn(heads, 40, generator=gen)
+    mask = torch.ones(2, s, dtype=torch.bool)
+    mask[1, max(1, s // 3) :] = False  # later tiles wholly padded
+    last = int(mask[0].sum()) - 1
+    tokens[0, last] = 4.0 * keys.sum(0) / keys.sum(0).norm() * 40**0.5
+    res = kernels.attend(keys, tokens, mask, 1e-5, None)
+    assert res is not None
+    pooled, (mean, rstd) = res
+    torch.testing.assert_close(
+        pooled.double(), _attend_reference(keys, tokens, mask, 1e-5), atol=2e-5, rtol=0
+    )
+    assert float(torch.from_numpy(rstd)[~mask].abs().max()) == 0.0  # padding: zero statistics
+    # Later blocks reuse the first block's statistics and give the same result.
+    again = kernels.attend(keys.expand(2, heads, 40), tokens, mask, 1e-5, (mean, rstd))
+    torch.testing.assert_close(again[0], pooled, atol=0, rtol=0)
+    # A token whose mean dwarfs its spread makes the fold unsafe: the kernel says so instead of guessing.
+    offset = tokens.clone()
+    offset[0, 0] = 50.0 + 0.01 * offset[0, 0]
+    assert kernels.attend(keys, offset, mask, 1e-5, None) is None
+
+
 def test_folded_gradients_match_naive() -> None:
     """Training uses the folded path, so its parameter gradients must be the naive path's."""
     torch.manual_seed(0)

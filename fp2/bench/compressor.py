@@ -4,8 +4,9 @@ The main shape is π0.5-sized (S=968 tokens of D=2048, d=256); the toy shape is 
 start use. Both paths are timed in the same run, and their outputs are compared on padded input.
 ``compressor_floor_ms`` times, in the same run, only the products over the tokens that ψ cannot avoid:
 per block one score product ``(H, D) @ Cᵀ`` and one value product ``(H, S) @ C``, plus one statistics
-pass (``Σ c`` and ``Σ c²`` per token) — torch's own kernels. ψ runs these passes as numba kernels
-(:mod:`fp2.compressor.kernels`, ``compressor_passes: "numba"``) unless ``FP2_NUMBA=0``.
+pass (``Σ c`` and ``Σ c²`` per token) — torch's own kernels. ψ instead reads the tokens once per block in a
+fused numba pass (:mod:`fp2.compressor.kernels`, ``compressor_passes: "numba"``) unless ``FP2_NUMBA=0``,
+so it can beat this floor.
 """
 
 from __future__ import annotations

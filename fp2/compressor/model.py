@@ -14,14 +14,15 @@ every linear map on the token side can be moved onto the query side:
 * values: ``Σ_s a_s (W_v,h (W_p x_s + b_p) + b_v,h) = W_v,h (W_p (Σ_s a_s x_s) + b_p) + b_v,h`` since
   ``Σ_s a_s = 1``, and ``Σ_s a_s x_s = γ ⊙ (Σ_s (a_s/σ_s) c_s − Σ_s a_s μ_s/σ_s) + β``.
 
-Per block this reads the raw tokens twice, as ``(H, D) @ Cᵀ`` (scores) and ``(H, S) @ C`` (values) —
+Per block this needs the raw tokens twice, as ``(H, D) @ Cᵀ`` (scores) and ``(H, S) @ C`` (values) —
 the fast layouts of these products on CPU (``C @ U`` is ~3× slower); the first block's product also
 yields the token sums (a row of ones), and one more pass gives ``Σ c²`` for the variance. No normalised
 or centred copy of the tokens is ever made. Under ``torch.no_grad``/``inference_mode`` the
 parameter-only products (block 0's folded keys, each block's ``(H, e, D)`` key and value maps through
-``W_p``) are cached and rebuilt when a parameter changes, and for float32 CPU tokens the passes run as
-numba kernels (:mod:`fp2.compressor.kernels`; ``FP2_NUMBA=0`` keeps torch's products); training
-multiplies right to left instead.
+``W_p``) are cached and rebuilt when a parameter changes, and for float32 CPU tokens each block's scores,
+softmax and values run as one numba pass that reads the tokens once (a running softmax over tiles,
+:mod:`fp2.compressor.kernels`; the first block's pass also yields the token statistics; ``FP2_NUMBA=0``
+keeps torch's products); training multiplies right to left instead.
 The folded sums cancel in float32 when a token's mean dwarfs its spread (``μ² > 4σ²``, rare in hidden
 states, which are roughly zero-centred per token); such a batch is computed by the naive path instead.
 Both paths share the same parameters and agree to float rounding; tests pin that down.
@@ -179,19 +180,17 @@ class ContextCompressor(nn.Module):
         """Folded path (see module docstring): same ``z`` as :meth:`naive_forward` in ``O(S·D·H)``."""
         tokens = self._check(tokens, mask)
         folds = None if torch.is_grad_enabled() else self._inference_folds()
+        kernels = _use_kernels(tokens) if folds is not None else None
+        if kernels is not None:
+            return self._forward_kernels(tokens, mask, folds, kernels)
         h, dim = self.cfg.num_heads, tokens.shape[-1]
         # The first block's query is the learned one, shared by the batch, so its fold is (H, D); its pass
-        # over the tokens also yields the token sums (torch: a row of ones below it).
+        # over the tokens also yields the token sums (a row of ones below it).
         first = folds.first_rows if folds is not None else self._first_rows()
-        kernels = _use_kernels(tokens) if folds is not None else None
-        cols = tokens.transpose(1, 2)  # (B, D, S): torch's products as (H, D) @ Cᵀ, the fast layout
-        if kernels is not None:
-            raw, sums_sq = kernels.score_pass(first[:h], tokens)  # pass 1 over the tokens
-            sums, sq = sums_sq[:, :1], sums_sq[:, 1:]
-        else:
-            raw_and_sum = torch.matmul(first, cols)  # (B, H + 1, S): pass 1 over the tokens
-            raw, sums = raw_and_sum[:, :h], raw_and_sum[:, h : h + 1]
-            sq = torch.linalg.vector_norm(tokens, dim=-1).square().unsqueeze(1)  # Σ c²: one more pass
+        cols = tokens.transpose(1, 2)  # (B, D, S): the products as (H, D) @ Cᵀ, the fast layout
+        raw_and_sum = torch.matmul(first, cols)  # (B, H + 1, S): pass 1 over the tokens
+        raw, sums = raw_and_sum[:, :h], raw_and_sum[:, h : h + 1]
+        sq = torch.linalg.vector_norm(tokens, dim=-1).square().unsqueeze(1)  # Σ c²: one more pass
         stats = self._token_stats(sums / dim, sq / dim, mask)
         if stats is None:
             return self._naive(tokens, mask)
@@ -201,18 +200,28 @@ class ContextCompressor(nn.Module):
         q = self.query.expand(tokens.shape[0], -1)
         for i, blk in enumerate(self.blocks):
             if i > 0:
-                g = self._fold_keys(i, q, folds)  # (B, H, D); pass 1 over the tokens:
-                if kernels is not None:
-                    scores = (kernels.score_pass(g, tokens)[0] - g.sum(-1, keepdim=True) * mean) * rstd
-                else:  # the mean term fused into the product
-                    scores = torch.baddbmm(-g.sum(-1, keepdim=True) * mean, g, cols) * rstd
+                g = self._fold_keys(i, q, folds)  # (B, H, D); pass 1 over the tokens, the mean term fused in
+                scores = torch.baddbmm(-g.sum(-1, keepdim=True) * mean, g, cols) * rstd
             attn_r = scores.masked_fill(pad, float("-inf")).softmax(dim=-1) * rstd  # (B, H, S): a_s / σ_s
             mean_term = (attn_r * mean).sum(-1, keepdim=True)
-            if kernels is not None:  # pass 2 over the tokens
-                pooled = kernels.value_pass(attn_r, tokens) - mean_term
-            else:
-                pooled = torch.baddbmm(-mean_term, attn_r, tokens)
-            q = blk.finish(q, self._fold_values(i, pooled, folds))  # pooled = Σ_s (a_s/σ_s)(c_s − μ_s)
+            pooled = torch.baddbmm(-mean_term, attn_r, tokens)  # pass 2: Σ_s (a_s/σ_s)(c_s − μ_s)
+            q = blk.finish(q, self._fold_values(i, pooled, folds))
+        return self.final_norm(q)
+
+    def _forward_kernels(
+        self, tokens: Tensor, mask: Tensor, folds: _InferenceFolds, kernels: ModuleType
+    ) -> Tensor:
+        """Inference on float32 CPU tokens: one fused numba pass over the tokens per block
+        (:func:`fp2.compressor.kernels.attend`), the first also computing the token statistics."""
+        first = kernels.attend(folds.first_rows[: self.cfg.num_heads], tokens, mask, self.cfg.ln_eps, None)
+        if first is None:
+            return self._naive(tokens, mask)
+        pooled, stats = first
+        q = self.query.expand(tokens.shape[0], -1)
+        for i, blk in enumerate(self.blocks):
+            if i > 0:
+                pooled = kernels.attend(self._fold_keys(i, q, folds), tokens, mask, self.cfg.ln_eps, stats)[0]
+            q = blk.finish(q, self._fold_values(i, pooled, folds))
         return self.final_norm(q)
 
     def _first_rows(self) -> Tensor:
