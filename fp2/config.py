@@ -139,6 +139,7 @@ def parse_override_value(text: str) -> Any:
 def apply_overrides[C](cfg: C, overrides: Iterable[str]) -> C:
     """Return ``cfg`` with ``key=value`` overrides applied (``a.b=1`` reaches nested dataclasses)."""
     data = config_to_dict(cfg)
+    overrides = list(overrides)
     for item in overrides:
         if "=" not in item:
             raise ConfigError(f"override {item!r}: expected key=value")
@@ -160,4 +161,9 @@ def apply_overrides[C](cfg: C, overrides: Iterable[str]) -> C:
                 f"({', '.join(f'{key}.{k}' for k in sorted(node[parts[-1]]))})"
             )
         node[parts[-1]] = value
-    return config_from_dict(type(cfg), data, where=type(cfg).__name__)
+    try:
+        return config_from_dict(type(cfg), data, where=type(cfg).__name__)
+    except ConfigError:
+        raise
+    except ValueError as err:  # a config's own __post_init__ check failed on the overridden values
+        raise ConfigError(f"override {' '.join(overrides)!r}: {err}") from err

@@ -47,6 +47,22 @@ def test_bad_overrides_name_the_key(overrides, match) -> None:
         apply_overrides(Outer(), overrides)
 
 
+@dataclass(frozen=True)
+class Checked:
+    gain: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.gain <= 0:
+            raise ValueError(f"Checked.gain={self.gain}: expected > 0")
+
+
+def test_an_override_that_fails_the_configs_own_check_is_a_config_error() -> None:
+    """A task's ``__post_init__`` raises ValueError; through ``--set`` that is the user's input, so the CLI
+    prints it as one line (ConfigError) instead of an internal-error traceback."""
+    with pytest.raises(ConfigError, match=r"override 'gain=-2': Checked.gain=-2.0: expected > 0"):
+        apply_overrides(Checked(), iter(["gain=-2"]))
+
+
 def test_unknown_config_key_is_an_error() -> None:
     with pytest.raises(ConfigError, match="unknown key"):
         config_from_dict(Outer, {"name": "a", "bogus": 1})
