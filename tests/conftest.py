@@ -40,3 +40,45 @@ def install_fake_plugin(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Call
         return module
 
     return install
+
+
+@pytest.fixture(scope="session")
+def tiny_peg_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A run directory for insert_peg in seconds: 2 demos (16 px cameras), the toy backend at tiny size
+    and a few optimiser steps per stage, with its run.json (``fp2 eval --run`` reads it)."""
+    import json
+
+    from fp2.bench.timing import single_thread
+    from fp2.evaluation.run_layout import RUN_FILE
+    from fp2.training.compressor_stage import CompressorStageConfig, train_compressor_stage
+    from fp2.training.force_policy_stage import ForcePolicyStageConfig, train_force_policy_stage
+    from fp2.training.loop import TrainConfig
+    from fp2.training.rfm_stages import AdaptConfig, adapt_backend
+    from fp2_plugins.mujoco.demos import record_demos
+
+    run = tmp_path_factory.mktemp("tiny_peg") / "run"
+    record_demos("insert_peg", 2, run / "demos", seed=0, image_size=16)
+    few = TrainConfig(steps=3, batch_size=4)
+    with single_thread():
+        adapt_cfg = AdaptConfig(lora_rank=2, train=few)
+        adapt_backend(
+            "toy", None, [run / "demos"], run / "s1", config=adapt_cfg, tiny=True, show_progress=False
+        )
+        train_compressor_stage(
+            run / "s1",
+            [run / "demos"],
+            run / "s2",
+            show_progress=False,
+            config=CompressorStageConfig(latent_dim=16, num_heads=2, decoder_dim=16, train=few),
+        )
+        train_force_policy_stage(
+            run / "s2",
+            [run / "demos"],
+            run / "s3",
+            show_progress=False,
+            config=ForcePolicyStageConfig(history_steps=10, train=few),
+        )
+    layout = {"task": "insert_peg", "demos": {"insert_peg": "demos"}, "adapted": "s1", "compressor": "s2",
+              "force_policies": {"fp2": "s3"}}  # fmt: skip
+    (run / RUN_FILE).write_text(json.dumps(layout))
+    return run

@@ -6,7 +6,7 @@ import json
 import subprocess
 import sys
 
-HEAVY = ("torch", "mujoco", "lerobot", "numba")
+HEAVY = ("torch", "mujoco", "lerobot", "numba", "rerun")
 
 PROBE = f"""
 import json, sys

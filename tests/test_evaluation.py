@@ -88,47 +88,17 @@ def test_trials_round_trip_and_reports(tmp_path: Path) -> None:
 
 
 def test_two_trial_eval_run_end_to_end(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capfd: pytest.CaptureFixture[str]
+    tiny_peg_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capfd: pytest.CaptureFixture[str]
 ) -> None:
     """A tiny run directory (2 demos, a few optimiser steps per stage) evaluated for 2 trials per method;
     a warning logged while the stack loads lands in the summary and the trial records, not on stderr."""
     import logging
 
     import fp2.evaluation.run_eval as run_eval
-    from fp2.bench.timing import single_thread
     from fp2.evaluation.run_eval import EvalSpec, evaluate
-    from fp2.evaluation.run_layout import RUN_FILE, load_run
-    from fp2.training.compressor_stage import CompressorStageConfig, train_compressor_stage
-    from fp2.training.force_policy_stage import ForcePolicyStageConfig, train_force_policy_stage
-    from fp2.training.loop import TrainConfig
-    from fp2.training.rfm_stages import AdaptConfig, adapt_backend
-    from fp2_plugins.mujoco.demos import record_demos
+    from fp2.evaluation.run_layout import load_run
 
-    run = tmp_path / "run"
-    record_demos("insert_peg", 2, run / "demos", seed=0, image_size=16)
-    few = TrainConfig(steps=3, batch_size=4)
-    with single_thread():
-        adapt_cfg = AdaptConfig(lora_rank=2, train=few)
-        adapt_backend(
-            "toy", None, [run / "demos"], run / "s1", config=adapt_cfg, tiny=True, show_progress=False
-        )
-        train_compressor_stage(
-            run / "s1",
-            [run / "demos"],
-            run / "s2",
-            show_progress=False,
-            config=CompressorStageConfig(latent_dim=16, num_heads=2, decoder_dim=16, train=few),
-        )
-        train_force_policy_stage(
-            run / "s2",
-            [run / "demos"],
-            run / "s3",
-            show_progress=False,
-            config=ForcePolicyStageConfig(history_steps=10, train=few),
-        )
-    layout = {"task": "insert_peg", "demos": {"insert_peg": "demos"}, "adapted": "s1", "compressor": "s2",
-              "force_policies": {"fp2": "s3"}}  # fmt: skip
-    (run / RUN_FILE).write_text(json.dumps(layout))
+    run = tiny_peg_run
     load_stack = run_eval._load_stack
 
     def warning_stack(spec: EvalSpec):

@@ -53,12 +53,25 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(100_000, "--seed", help="Test worlds use seeds seed … seed + trials − 1."),
         workers: int = typer.Option(2, "--workers", min=1, help="Parallel trial processes."),
         out: Path = typer.Option(..., "--out", help="New directory for metrics, trials and plots."),
+        view_trials: str = typer.Option(
+            "",
+            "--view-trials",
+            help="Trials to keep whole for viewing, e.g. 0,3: OUT/view/<method>_trial<i>.npz (log + camera"
+            " frames at 10 fps) and an mp4 (cameras | force vs demo band).",
+            show_default="none; 0 with --rerun",
+        ),
+        rerun: bool = typer.Option(
+            False,
+            "--rerun",
+            help="Also write a rerun .rrd per viewed trial (`pip install 'fp2[viz]'`).",
+        ),
         as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON line."),
         overwrite: bool = OVERWRITE,
     ) -> None:
         """Evaluate on pre-generated test worlds: SR/CR, NFE, failure categories, latency, plots.
 
         Give the run as --run DIR, or its stage outputs (--force-policy alone finds the rest)."""
+        viewed = _trial_list(view_trials)
         from fp2.evaluation.run_eval import EvalSpec, evaluate
         from fp2.evaluation.run_layout import load_run
 
@@ -73,7 +86,7 @@ def register(app: typer.Typer) -> None:
             check_inputs(out, inputs("an input of the run", layout.paths()))  # the stages found by reading
             spec = EvalSpec(task, layout, method, policy_variant=policy_variant, variant=variant,
                             overrides=tuple(overrides))  # fmt: skip
-            summary = evaluate(spec, trials, seed, out, workers=workers)
+            summary = evaluate(spec, trials, seed, out, workers=workers, view_trials=viewed, rerun=rerun)
         typer.echo(json.dumps(summary) if as_json else (out / "summary.md").read_text())
 
     @app.command()
@@ -111,3 +124,15 @@ def register(app: typer.Typer) -> None:
             report = run_pipeline(cfg, out, log=lambda m: typer.echo(m, err=True))
         keys = ("task", "trials", "foundation", "fp2", "contact_phase_rate", "force_plot", "warnings")
         typer.echo(json.dumps({k: report[k] for k in keys}) if as_json else json.dumps(report, indent=2))
+
+
+def _trial_list(text: str) -> tuple[int, ...]:
+    """``"0,3"`` → ``(0, 3)``; ``""`` → ``()``."""
+    try:
+        trials = tuple(int(t) for t in text.replace(" ", "").split(",") if t)
+    except ValueError:
+        trials = (-1,)
+    if any(t < 0 for t in trials):
+        raise typer.BadParameter(f"{text!r}: expected trial indices >= 0 separated by commas, e.g. 0,3",
+                                 param_hint="--view-trials")  # fmt: skip
+    return trials

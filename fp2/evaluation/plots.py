@@ -20,7 +20,8 @@ _COLORS = {
 }
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib's pyplot on the headless Agg backend."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -57,15 +58,9 @@ def plot_force_traces(
 ) -> Path:
     """Force norm vs normalised time τ ∈ [0, 1]: the demos' mean ± std band (``demo_forces``: per demo
     (T, 3) N) and one line per labelled rollout force ``(T, 3)`` N."""
-    plt = _pyplot()
-    norms = [np.linalg.norm(f, axis=1, keepdims=True).repeat(3, axis=1) for f in demo_forces]
-    mean, std = demo_force_band(norms, grid)
-    tau = np.linspace(0, 1, grid)
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.2), dpi=120)
-    ax.fill_between(
-        tau, mean[:, 0] - std[:, 0], mean[:, 0] + std[:, 0], color="0.8", label="demos mean ± std"
-    )
-    ax.plot(tau, mean[:, 0], color="0.4", lw=1)
+    draw_force_band(ax, force_norm_band(demo_forces, grid))
     for (label, forces), color in zip(
         traces.items(), ("#1d3557", "#e63946", "#2a9d8f", "#f4a261"), strict=False
     ):
@@ -81,9 +76,25 @@ def plot_force_traces(
     return Path(out)
 
 
+def force_norm_band(demo_forces: Sequence[np.ndarray], grid: int = 200) -> np.ndarray:
+    """``(grid, 2)``: the demos' force-norm mean and std (N) on τ = linspace(0, 1, grid); ``demo_forces``
+    per demo (T, 3) N."""
+    norms = [np.linalg.norm(f, axis=1, keepdims=True).repeat(3, axis=1) for f in demo_forces]
+    mean, std = demo_force_band(norms, grid)
+    return np.stack([mean[:, 0], std[:, 0]], axis=1)
+
+
+def draw_force_band(ax, band_n: np.ndarray) -> None:
+    """The grey demos band (``band_n`` from :func:`force_norm_band`) on matplotlib axes ``ax``."""
+    tau = np.linspace(0, 1, len(band_n))
+    mean, std = band_n[:, 0], band_n[:, 1]
+    ax.fill_between(tau, mean - std, mean + std, color="0.8", label="demos mean ± std")
+    ax.plot(tau, mean, color="0.4", lw=1)
+
+
 def plot_failure_bars(out: Path, summaries: Mapping[str, MethodSummary], *, title: str) -> Path:
     """Stacked bars per method: successes and each failure category (paper's failure analysis)."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(1.4 * len(summaries) + 2.5, 3.2), dpi=120)
     names = list(summaries)
     bottom = np.zeros(len(names))
@@ -110,7 +121,7 @@ def plot_score_bars(
     out: Path, table: Mapping[str, Mapping[str, float]], *, ylabel: str = "SR / CR (%)"
 ) -> Path:
     """Grouped bars: task → method → score in [0, 1]."""
-    plt = _pyplot()
+    plt = pyplot()
     tasks = list(table)
     methods = sorted({m for row in table.values() for m in row})
     width = 0.8 / max(len(methods), 1)

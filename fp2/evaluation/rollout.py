@@ -21,6 +21,7 @@ import numpy as np
 from fp2.evaluation.run_layout import RunLayout, load_run
 
 if TYPE_CHECKING:
+    from fp2.evaluation.frames import FrameRecorder
     from fp2.runtime import EpisodeLog, PolicyStack
 
 METHOD_MODES: dict[str, str] = {"foundation": "foundation_only", "fp2": "fp2", "regen": "regen"}
@@ -73,9 +74,11 @@ def roll_out(
     overrides: Sequence[str] = (),
     variant: str | None = None,
     latency_s: float | None = None,
+    frames: FrameRecorder | None = None,
 ) -> EpisodeLog:
     """One full-length episode of sim ``task`` (world seed ``seed``, ``k=v`` task ``overrides``, held-out
-    ``variant``) under ``stack`` in deterministic sim time; ``method`` is a key of :data:`METHOD_MODES`."""
+    ``variant``) under ``stack`` in deterministic sim time; ``method`` is a key of :data:`METHOD_MODES`.
+    ``frames`` (optional) keeps camera images at its own rate for viewing the episode afterwards."""
     from fp2.robots.sim import TaskEnvRobot
     from fp2.runtime import RuntimeConfig, run_episode
     from fp2_plugins.mujoco.tasks import make_task_env
@@ -95,7 +98,11 @@ def roll_out(
     robot = TaskEnvRobot(env)
     try:
         return run_episode(
-            robot, stack, config, duration_s=env.config.episode_steps * robot.period_s, seed=seed
+            robot if frames is None else frames.wrap(robot),
+            stack,
+            config,
+            duration_s=env.config.episode_steps * robot.period_s,
+            seed=seed,
         )
     finally:
         robot.close()

@@ -12,6 +12,8 @@ import logging
 import multiprocessing as mp
 import os
 from collections import Counter
+from collections.abc import Iterator, Sequence
+from contextlib import ExitStack
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -19,9 +21,11 @@ from typing import Any
 import numpy as np
 
 from fp2.collected_warnings import collect_warnings, merge
+from fp2.evaluation.frames import VIEW_EVERY_STEPS, FrameRecorder
 from fp2.evaluation.records import TrialResult
 from fp2.evaluation.rollout import demo_forces, load_policy_stack, roll_out
 from fp2.evaluation.run_layout import RUN_FILE, RunLayout, load_run
+from fp2.evaluation.view_record import ViewRecord
 from fp2.training.force_policy_stage import STAGE3_FILE
 
 __all__ = ["RUN_FILE", "EvalSpec", "check_run", "evaluate", "run_trials"]
@@ -122,13 +126,19 @@ def _init_worker(spec: EvalSpec) -> None:
     _WORKER["startup_warnings"] = startup
 
 
-def _run_trial(args: tuple[int, int]) -> TrialResult:
+def _run_trial(args: tuple[int, int, bool]) -> tuple[TrialResult, ViewRecord | None]:
     if "error" in _WORKER:
         raise _WORKER["error"]
-    trial, seed = args
+    trial, seed, keep_view = args
     spec: EvalSpec = _WORKER["spec"]
     capture: _SafetyLogCapture = _WORKER["safety_log"]
     capture.messages.clear()
+    if keep_view:
+        from fp2_plugins.mujoco.task_env import CAMERAS
+
+        frames: FrameRecorder | None = FrameRecorder(CAMERAS, VIEW_EVERY_STEPS)
+    else:
+        frames = None
     with collect_warnings(skip=(SAFETY_LOGGER,)) as warns:
         log = roll_out(
             spec.task,
@@ -139,6 +149,7 @@ def _run_trial(args: tuple[int, int]) -> TrialResult:
             overrides=spec.overrides,
             variant=spec.variant,
             latency_s=spec.latency_s,
+            frames=frames,
         )
     summary = log.meta.get("robot", {})
     safety_log = [
@@ -148,9 +159,10 @@ def _run_trial(args: tuple[int, int]) -> TrialResult:
     ][:MAX_SAFETY_RECORDS]
     safety_log += [{"trial": trial, "message": m} for m in capture.messages[:MAX_SAFETY_RECORDS]]
     latency = {k: v["median"] for k, v in log.stage_latency_ms().items()}
-    return TrialResult(
+    method = spec.method if spec.method != "fp2" else f"fp2[{spec.policy_variant}]"
+    result = TrialResult(
         task=spec.task,
-        method=spec.method if spec.method != "fp2" else f"fp2[{spec.policy_variant}]",
+        method=method,
         trial=trial,
         seed=seed,
         success=bool(summary.get("success", False)),
@@ -164,47 +176,97 @@ def _run_trial(args: tuple[int, int]) -> TrialResult:
         safety_log=safety_log,
         warnings=merge(_WORKER.get("startup_warnings", []), warns),
     )
+    if frames is None:
+        return result, None
+    frame_steps, images = frames.arrays()
+    info = {"task": spec.task, "method": method, "trial": trial, "seed": seed, "success": result.success,
+            "score": result.score, "failure_category": result.failure_category,
+            "fps": round(1.0 / (VIEW_EVERY_STEPS * _period_s(log)))}  # fmt: skip
+    return result, ViewRecord(log, info, frame_steps, images)
 
 
-def run_trials(spec: EvalSpec, trials: int, seed: int, *, workers: int = 2) -> list[TrialResult]:
-    """Run ``trials`` episodes (seeds ``seed`` … ``seed + trials − 1``), in ``workers`` processes."""
+def _period_s(log: Any) -> float:
+    t = np.asarray(log.steps["time_s"])
+    return float(np.median(np.diff(t))) if len(t) > 1 else 0.02
+
+
+def run_trials(
+    spec: EvalSpec,
+    trials: int,
+    seed: int,
+    *,
+    workers: int = 2,
+    view_trials: Sequence[int] = (),
+    views: dict[int, ViewRecord] | None = None,
+) -> list[TrialResult]:
+    """Run ``trials`` episodes (seeds ``seed`` … ``seed + trials − 1``), in ``workers`` processes; the
+    trials in ``view_trials`` also keep camera frames, and their :class:`ViewRecord` goes into ``views``."""
     from tqdm.auto import tqdm
 
-    if trials < 1:
-        from fp2.config import ConfigError
+    from fp2.config import ConfigError
 
+    if trials < 1:
         raise ConfigError(f"--trials: expected >= 1, got {trials}")
-    jobs = [(i, seed + i) for i in range(trials)]
+    outside = sorted(set(view_trials) - set(range(trials)))
+    if outside:
+        raise ConfigError(
+            f"--view-trials: {outside} not among the trials 0 … {trials - 1} (--trials {trials})"
+        )
+    jobs = [(i, seed + i, i in view_trials) for i in range(trials)]
     results: list[TrialResult] = []
-    with tqdm(total=trials, desc=f"eval {spec.task} {spec.method}", unit="trial", dynamic_ncols=True) as bar:
+    with ExitStack() as stack:
+        bar = stack.enter_context(
+            tqdm(total=trials, desc=f"eval {spec.task} {spec.method}", unit="trial", dynamic_ncols=True)
+        )
         if workers <= 1 or trials == 1:
             _init_worker(spec)
-            for job in jobs:
-                results.append(_run_trial(job))
-                bar.update(1)
+            done: Iterator[tuple[TrialResult, ViewRecord | None]] = map(_run_trial, jobs)
         else:
             ctx = mp.get_context("spawn")  # fork after torch/MuJoCo init is unsafe
-            with ctx.Pool(min(workers, trials), initializer=_init_worker, initargs=(spec,)) as pool:
-                for result in pool.imap_unordered(_run_trial, jobs):
-                    results.append(result)
-                    bar.update(1)
+            pool = stack.enter_context(
+                ctx.Pool(min(workers, trials), initializer=_init_worker, initargs=(spec,))
+            )
+            done = pool.imap_unordered(_run_trial, jobs)
+        for result, view in done:
+            results.append(result)
+            if view is not None and views is not None:
+                views[result.trial] = view
+            bar.update(1)
     return sorted(results, key=lambda r: r.trial)
 
 
 def evaluate(
-    spec: EvalSpec, trials: int, seed: int, out: str | os.PathLike[str], *, workers: int = 2
+    spec: EvalSpec,
+    trials: int,
+    seed: int,
+    out: str | os.PathLike[str],
+    *,
+    workers: int = 2,
+    view_trials: Sequence[int] = (),
+    rerun: bool = False,
 ) -> dict[str, Any]:
-    """Run, summarise and report one method; returns the summary as JSON-able dict."""
+    """Run, summarise and report one method; returns the summary as JSON-able dict.
+
+    Each trial in ``view_trials`` is kept whole in ``out/view/<method>_trial<i>.npz`` (per-step log,
+    camera frames at 10 fps, the demos' force band; :mod:`fp2.evaluation.view_record`) with an mp4 of
+    it beside (cameras | force vs band with a time cursor); ``rerun`` also writes a rerun ``.rrd`` per
+    viewed trial (trial 0 when ``view_trials`` is empty)."""
     from fp2.evaluation.plots import plot_failure_bars, plot_force_profiles
     from fp2.evaluation.records import save_trials, summarize
     from fp2.evaluation.report import write_metrics, write_summary
 
     out = Path(out)
+    if rerun:
+        from fp2.evaluation.rerun_log import require_rerun
+
+        require_rerun()  # before any trial runs
+        view_trials = tuple(view_trials) or (0,)
     check_run(spec)
     if spec.method != "foundation":  # name the π_F variant that runs (None picks fp2 or the only one)
         spec = replace(spec, policy_variant=spec.run.force_policy(spec.policy_variant)[0])
+    views: dict[int, ViewRecord] = {}
     with collect_warnings(skip=(SAFETY_LOGGER,)) as warns:
-        results = run_trials(spec, trials, seed, workers=workers)
+        results = run_trials(spec, trials, seed, workers=workers, view_trials=view_trials, views=views)
         out.mkdir(parents=True, exist_ok=True)  # only now: a failed run leaves no empty --out
         demos = demo_forces(spec.run, spec.task)
         summary = summarize(results, demos)
@@ -230,7 +292,32 @@ def evaluate(
         out / f"force_{_safe(name)}.png", demos, {name: results}, title=f"{spec.task}: {name}"
     )
     plot_failure_bars(out / f"failures_{_safe(name)}.png", {name: summary}, title=f"{spec.task}: outcomes")
-    return {**summary.to_json(), "warnings": warnings}
+    viewed = _write_views(out, name, views, demos, rerun=rerun)
+    if viewed:
+        with (out / "summary.md").open("a") as f:
+            f.write("\n## Viewing\n\n" + "".join(f"- {p}\n" for p in viewed))
+    return {**summary.to_json(), "warnings": warnings} | ({"views": viewed} if viewed else {})
+
+
+def _write_views(
+    out: Path, name: str, views: dict[int, ViewRecord], demos: Sequence[np.ndarray], *, rerun: bool
+) -> list[str]:
+    """The viewed trials' records, mp4s and (``rerun``) .rrd files under ``out/view``; their paths
+    relative to ``out``."""
+    from fp2.evaluation.plots import force_norm_band
+    from fp2.evaluation.view_video import write_view_mp4
+
+    band = force_norm_band(demos) if len(demos) >= 2 else None
+    written: list[Path] = []
+    for trial, view in sorted(views.items()):
+        record = replace(view, band_n=band)
+        stem = out / "view" / f"{_safe(name)}_trial{trial}"
+        written += [record.save(stem.with_suffix(".npz")), write_view_mp4(record, stem.with_suffix(".mp4"))]
+        if rerun:
+            from fp2.evaluation.rerun_log import log_to_rerun
+
+            written.append(log_to_rerun(record, stem.with_suffix(".rrd")))
+    return [str(p.relative_to(out)) for p in written]
 
 
 def _safe(name: str) -> str:

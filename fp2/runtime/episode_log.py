@@ -204,16 +204,23 @@ class EpisodeLog:
             meta=dict(data["meta"]),
         )
 
-    def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write ``path`` (``.json`` or ``.npz``)."""
+    def save(self, path: str | os.PathLike[str], *, extra: Mapping[str, np.ndarray] | None = None) -> Path:
+        """Write ``path`` (``.json`` or ``.npz``). ``extra`` arrays (``.npz`` only; names that are not step
+        fields) are stored beside the log for the caller's own use; :meth:`load` ignores them."""
         p = Path(path)
+        extra = dict(extra or {})
+        clash = sorted(set(extra) & {*STEP_FIELDS, "__rest__"})
+        if clash or (extra and p.suffix != ".npz"):
+            raise ValueError(
+                f"EpisodeLog.save: extra arrays need an .npz path and new names (clash: {clash})"
+            )
         if p.suffix == ".json":
             p.write_text(json.dumps(self.to_dict(), allow_nan=False))
         elif p.suffix == ".npz":
             rest = json.dumps(
                 _nan_to_none({"events": self.events, "rfm_calls": self.rfm_calls, "meta": self.meta})
             )
-            np.savez_compressed(p, __rest__=np.array(rest), **self.steps)
+            np.savez_compressed(p, __rest__=np.array(rest), **self.steps, **extra)
         else:
             raise ValueError(f"EpisodeLog.save: {p} must end in .json or .npz")
         return p
