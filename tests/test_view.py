@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -159,3 +160,36 @@ def test_eval_rejects_a_malformed_view_trials_list(
         main([*argv, "--view-trials", "0,x"])
     assert done.value.code == 2
     assert "--view-trials" in capsys.readouterr().err and not (tmp_path / "e").exists()
+
+
+def test_fp2_view_without_rerun_says_how_to_install_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setitem(sys.modules, "rerun", None)  # what `import rerun` finds uninstalled
+    (tmp_path / "x.npz").write_bytes(b"")
+    with pytest.raises(SystemExit) as done:
+        main(["view", str(tmp_path / "x.npz")])
+    assert done.value.code == 1
+    assert capsys.readouterr().err.strip() == (
+        "fp2 view: error: rerun-sdk is not installed; install the viewer with `pip install 'fp2[viz]'`"
+    )
+
+
+def test_fp2_view_spawn_without_a_display_keeps_the_rrd_and_says_so(
+    viewed_eval: tuple[Path, dict],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    if not sys.platform.startswith("linux"):
+        pytest.skip("the display check is Linux's (DISPLAY / WAYLAND_DISPLAY)")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    out, _ = viewed_eval
+    rrd = tmp_path / "t.rrd"
+    with pytest.raises(SystemExit) as done:
+        main(["view", str(out / "view/fp2_fp2__trial1.npz"), "--out", str(rrd), "--spawn"])
+    assert done.value.code == 1
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.startswith("fp2 view: error: --spawn: no display here")
+    assert _rrd_rows(rrd)["/wrench/force"] == STEPS

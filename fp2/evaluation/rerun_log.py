@@ -18,6 +18,9 @@ Entities (per 50 Hz step unless noted; wrenches robot-on-environment, TCP frame 
 from __future__ import annotations
 
 import os
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +39,10 @@ class RerunMissing(FP2Error, ImportError):
     """rerun-sdk is not installed."""
 
 
+class ViewerUnavailable(FP2Error, RuntimeError):
+    """The rerun viewer cannot be opened here (no display, no executable)."""
+
+
 def require_rerun() -> Any:
     """The ``rerun`` module, or :class:`RerunMissing` saying how to install it."""
     try:
@@ -47,21 +54,33 @@ def require_rerun() -> Any:
     return rerun
 
 
-def log_to_rerun(record: ViewRecord, out: str | os.PathLike[str], *, spawn: bool = False) -> Path:
-    """Log ``record`` to the ``.rrd`` file ``out`` (and to a spawned viewer with ``spawn``)."""
+def log_to_rerun(record: ViewRecord, out: str | os.PathLike[str]) -> Path:
+    """Log ``record`` to the ``.rrd`` file ``out``; returns its path."""
     rr = require_rerun()
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
     rec = rr.RecordingStream("fp2", recording_id=record.title)
-    sinks = [rr.FileSink(str(path))]
-    if spawn:
-        rec.spawn(connect=False)  # starts the viewer; the gRPC sink below connects to it
-        sinks.append(rr.GrpcSink())
-    rec.set_sinks(*sinks)
+    rec.set_sinks(rr.FileSink(str(path)))
     _log(rr, rec, record)
     rec.flush()
     rec.disconnect()  # finalises the file: readable as soon as this returns
     return path
+
+
+def open_viewer(rrd: str | os.PathLike[str]) -> None:
+    """Open ``rrd`` in the rerun viewer (a detached process; rerun-sdk ships the executable)."""
+    if sys.platform.startswith("linux") and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    ):
+        raise ViewerUnavailable(
+            f"--spawn: no display here (DISPLAY and WAYLAND_DISPLAY are unset); {rrd} is written, "
+            f"open it with `rerun {rrd}` where there is one"
+        )
+    search = os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])
+    exe = shutil.which("rerun", path=search)
+    if exe is None:
+        raise ViewerUnavailable(f"--spawn: no rerun viewer executable next to {sys.executable} or on PATH")
+    subprocess.Popen([exe, str(rrd)], start_new_session=True)
 
 
 def _log(rr: Any, rec: Any, record: ViewRecord) -> None:
