@@ -181,13 +181,8 @@ def _run_trial(args: tuple[int, int, bool]) -> tuple[TrialResult, ViewRecord | N
     frame_steps, images = frames.arrays()
     info = {"task": spec.task, "method": method, "trial": trial, "seed": seed, "success": result.success,
             "score": result.score, "failure_category": result.failure_category,
-            "fps": round(1.0 / (VIEW_EVERY_STEPS * _period_s(log)))}  # fmt: skip
+            "fps": round(float(log.meta["config"]["policy_hz"]) / VIEW_EVERY_STEPS)}  # fmt: skip
     return result, ViewRecord(log, info, frame_steps, images)
-
-
-def _period_s(log: Any) -> float:
-    t = np.asarray(log.steps["time_s"])
-    return float(np.median(np.diff(t))) if len(t) > 1 else 0.02
 
 
 def run_trials(
