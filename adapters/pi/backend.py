@@ -145,7 +145,8 @@ class PiBackend(RFMBackend):
             processing.find_tokenizer_dir(None, None)  # raises: a real-size model needs the real tokenizer
         base = tiny_policy_overrides(cls.variant) if tiny else {}
         policy_config = ckpt.make_policy_config(config, None, {**base, **policy_side})
-        with torch.random.fork_rng(devices=[]):
+        # Built on its target device: a full-size random init on a GPU takes seconds, on a CPU minutes.
+        with torch.random.fork_rng(devices=[]), torch.device(policy_config.device):
             torch.manual_seed(seed)
             policy = ckpt.build_policy(cls.variant, policy_config, config.tiny)
         pre, post = processing.build_processors(cls.variant, policy.config, tokenizer)

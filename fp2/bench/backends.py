@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import statistics
 import time
+from collections.abc import Callable
 from typing import Any
 
 import torch
@@ -42,20 +43,29 @@ def _median_ms(fn: Any, iters: int) -> float:
     return statistics.median(samples) * 1e3
 
 
-def _fp2_step_ms(tokens: torch.Tensor, mask: torch.Tensor, iters: int) -> float:
+def fp2_step(tokens: torch.Tensor, mask: torch.Tensor) -> Callable[[], None]:
+    """One FP2 step on ``tokens (1, S, D)`` / ``mask (1, S)``: ψ (latent 256) then one π_F forward, both
+    random, float32, on the tokens' device (the same work a 50 Hz tick does after a new chunk)."""
     from fp2.compressor import CompressorConfig, ContextCompressor
     from fp2.force_policy import ForcePolicy, fake_inputs, make_force_policy_config
 
-    psi = ContextCompressor(CompressorConfig(token_dim=tokens.shape[-1], latent_dim=LATENT_DIM)).eval()
-    policy = ForcePolicy(make_force_policy_config("fp2", z_dim=LATENT_DIM)).eval()
+    device = tokens.device
+    psi = ContextCompressor(CompressorConfig(token_dim=tokens.shape[-1], latent_dim=LATENT_DIM))
+    psi = psi.eval().to(device)
+    policy = ForcePolicy(make_force_policy_config("fp2", z_dim=LATENT_DIM)).eval().to(device)
     inputs = fake_inputs(policy.config, 1)
+    on_device = {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in vars(inputs).items()}
 
     def step() -> None:
         with torch.inference_mode():
             z = psi(tokens, mask)
-            policy(inputs.__class__(**{**inputs.__dict__, "z": z}))
+            policy(inputs.__class__(**{**on_device, "z": z}))
 
-    return _median_ms(step, iters)
+    return step
+
+
+def _fp2_step_ms(tokens: torch.Tensor, mask: torch.Tensor, iters: int) -> float:
+    return _median_ms(fp2_step(tokens, mask), iters)
 
 
 def run(quick: bool = False) -> dict[str, Any]:
