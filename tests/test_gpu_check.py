@@ -157,3 +157,27 @@ def test_full_size_groot_builds_offline_with_lerobots_n17_config() -> None:
     assert (backend.num_tokens, backend.token_dim) == (188, 2048)
     assert backend.policy.config.use_bf16
     assert len(backend.policy._groot_model.backbone.language_model.layers) == 16  # select_layer
+
+
+def test_full_size_pi05_builds_offline_with_lerobots_default_config(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The real π0.5 (4.14 B parameters, bfloat16 but for SigLIP and the norms; 968 tokens of width 2048 for
+    three 224² cameras + 200 prompt tokens) with the stand-in tokenizer, built on the meta device."""
+    from lerobot.policies.pi05.modeling_pi05 import PI05Pytorch
+
+    from fp2_adapters.pi import lerobot_checkpoint as ckpt
+    from fp2_adapters.pi.full_size import build_full_size
+
+    real = ckpt.build_policy
+
+    def on_meta(variant: str, config: object, tiny: object) -> object:
+        with torch.device("meta"):
+            return real(variant, config, tiny)
+
+    monkeypatch.setattr(ckpt, "build_policy", on_meta)
+    monkeypatch.setattr(PI05Pytorch, "to", lambda self, *a, **k: self)  # lerobot's move to config.device
+    backend = build_full_size("pi05", "cpu")
+    params = list(backend.module.parameters())
+    assert sum(p.numel() for p in params) == 4_143_404_816
+    assert sum(p.numel() for p in params if p.dtype == torch.bfloat16) == 3_609_853_952
+    assert (backend.num_tokens, backend.token_dim) == (968, 2048)
+    assert backend.policy.config.chunk_size == 50 and backend.policy.config.num_inference_steps == 10
