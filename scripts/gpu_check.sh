@@ -6,8 +6,8 @@
 #
 # The report goes to $OUT/gpu_check.json when $OUT is set, else to REPORT.json (the first argument).
 # Refuses (exit 2) without a CUDA device unless given --device cpu --tiny (the CPU test of this script).
-# The run is time-boxed at --deadline-s (default 450 s) and killed at 480 s; the report is rewritten after
-# every step, so it always holds what was measured. Needs the repository's .venv.
+# The run is time-boxed at --deadline-s (default 450 s) and killed at 470 s (under 8 min in all); the
+# report is rewritten after every step, so it always holds what was measured. Needs the repository's .venv.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -32,4 +32,4 @@ if [[ ! -x .venv/bin/python ]]; then
     echo "gpu_check.sh: $ROOT/.venv/bin/python not found (bootstrap the venv with scripts/bootstrap.sh)" >&2
     exit 2
 fi
-exec timeout -k 10 480 .venv/bin/python -m fp2.bench.gpu_check "$report" "$@"
+exec timeout -k 5 470 .venv/bin/python -m fp2.bench.gpu_check "$report" "$@"

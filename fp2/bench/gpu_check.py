@@ -248,6 +248,8 @@ def _header(config: GpuCheckConfig) -> dict[str, Any]:
         "device_name": _device_name(device),
         "torch": torch.__version__,
         "cuda": torch.version.cuda,
+        "cuda_capability": list(torch.cuda.get_device_capability(device)) if device.type == "cuda" else None,
+        "tf32_matmul": torch.backends.cuda.matmul.allow_tf32,
         "cpu_threads": torch.get_num_threads(),
         "config": {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(config).items()},
     }
