@@ -30,6 +30,7 @@ MEASURED_KEYS = {
     "param_dtypes",
     "dtype",
     "setup",
+    "first_chunk_ms",
     "token_shape",
     "chunk_ms",
     "chunk_p99_ms",
@@ -97,6 +98,7 @@ def test_deadline_passed_during_a_build_skips_its_timing_and_the_rest(
     pi05, groot = report["backends"]["pi05"], report["backends"]["groot"]
     assert pi05["status"] == "skipped" and "after building" in pi05["reason"]
     assert pi05["build_s"] == 1000.0 and len(pi05["token_shape"]) == 3 and "chunk_ms" not in pi05
+    assert pi05["first_chunk_ms"] == 0.0  # the fake clock stood still
     assert groot["status"] == "skipped" and "deadline" in groot["reason"]
     assert json.loads((tmp_path / "r.json").read_text()) == report
 

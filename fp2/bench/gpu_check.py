@@ -35,6 +35,7 @@ import typer
 
 from fp2.bench.backends import fp2_step
 from fp2.bench.timing import bench_ms
+from fp2.config import ConfigError, require_range
 from fp2.errors import FP2Error
 
 KIND = "fp2.gpu_check"
@@ -68,13 +69,16 @@ class GpuCheckConfig:
     def __post_init__(self) -> None:
         unknown = sorted(set(self.backends) - set(BACKENDS))
         if unknown or not self.backends:
-            raise ValueError(f"GpuCheckConfig.backends: expected some of {list(BACKENDS)}, got {unknown}")
-        for name in ("chunk_iters", "step_iters"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"GpuCheckConfig.{name}: expected >= 1, got {getattr(self, name)}")
-        for name in ("chunk_warmup", "step_warmup", "deadline_s", "start_margin_s"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"GpuCheckConfig.{name}: expected >= 0, got {getattr(self, name)}")
+            raise ConfigError(f"GpuCheckConfig.backends: expected some of {list(BACKENDS)}, got {unknown}")
+        require_range(
+            self,
+            chunk_iters=(1, None),
+            step_iters=(1, None),
+            chunk_warmup=(0, None),
+            step_warmup=(0, None),
+            deadline_s=(0, None),
+            start_margin_s=(0, None),
+        )
 
 
 def check_device(config: GpuCheckConfig) -> None:
@@ -146,13 +150,14 @@ BUILDERS: dict[str, Callable[[str, bool, int], tuple[Any, dict[str, Any]]]] = {
 
 
 # --- measuring -----------------------------------------------------------------------------------------
-def _synced(fn: Callable[[], object], device: torch.device) -> Callable[[], None]:
+def _synced(fn: Callable[[], Any], device: torch.device) -> Callable[[], Any]:
     """``fn`` followed by a device synchronisation, so wall time covers the queued GPU work."""
 
-    def call() -> None:
-        fn()
+    def call() -> Any:
+        result = fn()
         if device.type == "cuda":
             torch.cuda.synchronize(device)
+        return result
 
     return call
 
@@ -178,7 +183,9 @@ def _measure(name: str, config: GpuCheckConfig, deadline_at: float, clock: Calla
         **described,
     }
     batch = backend.make_fake_batch(1, seed=config.seed)
-    out = backend.infer(batch)
+    t0 = clock()
+    out = _synced(lambda: backend.infer(batch), device)()
+    entry["first_chunk_ms"] = round((clock() - t0) * 1e3, 3)  # cold: kernel selection, allocator growth
     entry["token_shape"] = list(out.tokens.shape)
     if clock() >= deadline_at:
         return {"status": "skipped", "reason": "deadline reached after building it", **entry}
