@@ -34,7 +34,11 @@ from fp2_plugins.mujoco.tasks import make_task_env
 HIST = 25
 SCENARIOS = {
     "table_press": ("insert_peg", ("hole_offset_range_m=[0.02,0.021]",), 10.0),  # lands on the flat top
-    "peg_on_rim": ("insert_peg", (), 12.0),
+    "peg_on_rim": (
+        "insert_peg",
+        ("hole_offset_range_m=[0.001,0.002]", "chamfer_m=0.0008"),
+        12.0,
+    ),  # off the chamfer
     "wipe": ("wipe_curve", (), 10.0),
 }
 FAULTS = FaultConfig(

@@ -42,7 +42,9 @@ def test_module_interface_and_geometry() -> None:
     cfg = InsertPegConfig()
     hole = cfg.hole
     assert hole.radius_m - cfg.peg_radius_m == pytest.approx(1.5e-4)  # ≤ 0.2 mm radial clearance
-    assert hole.mouth_radius_m - cfg.peg_radius_m < cfg.hole_offset_range_m[0]  # a 1 mm miss rests on the rim
+    # Every hidden offset lies inside the chamfer's capture (a compliant peg is centred), a reference
+    # further off than the capture rests on the flat rim.
+    assert cfg.hole_offset_range_m[1] < hole.mouth_radius_m - cfg.peg_radius_m < 0.002
     e = make_env(["hole_depth_m=0.018", "expert.insert_force_n=14"], render_images=False)
     try:
         assert e.task_config.hole_depth_m == 0.018 and e.task_config.expert.insert_force_n == 14.0
@@ -68,7 +70,8 @@ def test_reset_is_seeded_and_perturb_seed_redraws_only_the_unobservable(env: ins
     ts_a, ts_b = info_a["task_state"], info_b["task_state"]
     np.testing.assert_array_equal(ts_a["hole_xy_m"], ts_b["hole_xy_m"])
     offset = np.linalg.norm(ts_a["hole_xy_m"] - ts_a["hole_xy_nominal_m"])
-    assert 1e-3 - 1e-9 <= offset <= 2e-3 + 1e-9
+    lo, hi = env.task_config.hole_offset_range_m
+    assert lo - 1e-9 <= offset <= hi + 1e-9
 
     obs_p, info_p = env.reset(seed=11, options={"perturb_seed": 5})
     ts_p = info_p["task_state"]
@@ -161,7 +164,11 @@ def _regulate(regulator: object, pose: np.ndarray, wrench: np.ndarray) -> np.nda
 
 
 def _on_the_top_face(search: str) -> tuple[object, np.ndarray, object]:
-    e = make_env([f"expert.search={search}"], render_images=False)
+    # The earlier geometry (1–2 mm offsets beyond a 0.8 mm chamfer), where almost every episode searches.
+    e = make_env(
+        [f"expert.search={search}", "hole_offset_range_m=[0.001,0.002]", "chamfer_m=0.0008"],
+        render_images=False,
+    )
     try:
         e.reset(seed=SEED)
         world, cfg, regulator = e.visible_world(), e.task_config.expert, e.make_regulator()
@@ -207,7 +214,11 @@ def test_reactive_rim_search_pushes_away_from_the_support_and_reverses_across_th
 
 @pytest.mark.parametrize("search", ["bounded", "linear", "reactive"])
 def test_every_rim_search_inserts_over_seeds(search: str) -> None:
-    e = make_env([f"expert.search={search}"], render_images=False)
+    # The earlier geometry (1–2 mm offsets beyond a 0.8 mm chamfer), where almost every episode searches.
+    e = make_env(
+        [f"expert.search={search}", "hole_offset_range_m=[0.001,0.002]", "chamfer_m=0.0008"],
+        render_images=False,
+    )
     try:
         wins = sum(run_expert(e, seed).success for seed in range(400, 412))
     finally:

@@ -8,15 +8,23 @@ elliptic-cone, impratio-10 settings (shared/notes/mujoco.md), and libccd instead
 collision (which glues a flat peg face resting on the rim edges with inverted normals). Friction is the peg's
 coefficient (MuJoCo takes the larger of the two geoms', and the block's is tiny).
 
-Why force control. A flat peg more than ``clearance + chamfer`` (≈ 1 mm) off the hole axis rests on the
-rim, and the hole's unobservable offset (1–2 mm, beyond that capture range by design) puts it there in
-every world. The camera-only reference (straight down onto the *nominal* hole) replayed with pure impedance
-(S = 0) therefore lands on the rim and presses the top face ever harder as the reference sinks to the hole
-floor ("excess_force_jam"). What the cameras cannot see goes through (Σ, S, Ŵ): the regulator pushes along
-the hole axis in force mode with x/y compliant (0 N) so the chamfer centres the peg, and on the flat rim
-slides the peg towards the hole in force mode, in the direction the averaged F/T torque gives, for a
-bounded distance (see :mod:`.insert_peg_expert`, which also has two memoryless alternatives). The
-reference motion never depends on the hidden offset.
+Why force control. The hole's unobservable offset (0.3–0.8 mm in a random direction) is below what the
+cameras resolve but inside the chamfer's capture (clearance + chamfer ≈ 1.65 mm), so a compliant peg pressed
+down on the chamfer is centred by it. The camera-only reference (straight down onto the *nominal* hole)
+replayed with pure impedance (S = 0) lands on the chamfer and is held off the axis by the stiff lateral
+impedance: it wedges and stalls ("insufficient_force") or presses ever harder as the reference sinks to the
+hole floor ("excess_force_jam"). What the cameras cannot see goes through (Σ, S, Ŵ): at touch-down the
+regulator switches to force mode along the hole axis with x/y compliant (0 N) and pushes, so the chamfer
+centres the peg. Should the peg still land on the flat rim (a reference more than ≈ 1.65 mm off, e.g. a
+learned RFM's error), the regulator slides it towards the hole in force mode, in the direction the averaged
+F/T torque gives, for a bounded distance (see :mod:`.insert_peg_expert`, which also has two memoryless
+alternatives). The reference motion never depends on the hidden offset.
+
+Why this offset range (measured, docs/results.md "Insert Peg in the chamfer's capture"): with the earlier
+1–2 mm offsets beyond a 0.8 mm chamfer, success needed the rim search in almost every episode, a
+force-dependent decision (wait, read the torque, slide, feel again) that π_F did not learn from 40 demos
+(oracle + FP2 ≤ 0.32). An offset the chamfer captures makes the force part what hybrid control is for — one
+compliant mode switched on at contact — while pure position control still fails (S = 0 replay ≤ 0.15).
 
 Randomisation. Nominal (visible, from ``rng``): hole position on the table, start pose. Unobservable
 (``unobservable_rng``): a ``hole_offset_range_m`` hole offset in a random direction, ±``top_height_jitter_m``
@@ -61,9 +69,9 @@ __all__ = [
 
 INSTRUCTION = "insert the peg into the hole"
 DESCRIPTION = (
-    "Insert a rigidly held 10 mm round peg into a hole with 0.15 mm radial clearance and a small chamfer in "
-    "a block whose exact position (1-2 mm), height and friction the cameras cannot see; pose replay jams on "
-    "the rim."
+    "Insert a rigidly held 10 mm round peg into a hole with 0.15 mm radial clearance and a 1.5 mm chamfer in "
+    "a block whose exact position (0.3-0.8 mm), height and friction the cameras cannot see; pose replay "
+    "wedges on the chamfer."
 )
 Rgba = tuple[float, float, float, float]
 
@@ -85,7 +93,7 @@ class InsertPegConfig:
     peg_mass_kg: float = 0.08
     holder_mass_kg: float = 0.12
     clearance_m: float = 1.5e-4  # radial
-    chamfer_m: float = 8e-4  # radial width of the chamfer
+    chamfer_m: float = 1.5e-3  # radial width of the chamfer: captures every hidden offset
     chamfer_angle_deg: float = 45.0
     hole_depth_m: float = 0.02
     hole_floor_m: float = 0.005
@@ -97,7 +105,7 @@ class InsertPegConfig:
     contact_solref: tuple[float, float] = (0.005, 1.0)
     contact_solimp: tuple[float, float, float] = (0.95, 0.99, 0.0005)
     # Unobservable deviations (drawn from unobservable_rng).
-    hole_offset_range_m: tuple[float, float] = (0.001, 0.002)  # magnitude; direction uniform
+    hole_offset_range_m: tuple[float, float] = (0.0003, 0.0008)  # magnitude; direction uniform
     top_height_jitter_m: float = 0.001
     friction_jitter: float = 0.3  # relative, uniform ±
     # Looks.

@@ -8,13 +8,14 @@ horizontal, a flat top face around it and a floor. MuJoCo has no concave primiti
 hole at 0.05–0.2 mm clearance with stiff contacts); a square frame fills the block out to its edges.
 
 The expert honours FP2's decomposition (:mod:`fp2_plugins.mujoco.regulation`): its reference motion is the
-camera-only :class:`PegPlan` and everything that depends on the 1–2 mm the cameras cannot see goes through
-(Σ, S, Ŵ) from :class:`PegRegulator`, which reads only measurements, time and :class:`PegVisibleWorld`.
+camera-only :class:`PegPlan` and everything that depends on the millimetres the cameras cannot see goes
+through (Σ, S, Ŵ) from :class:`PegRegulator`, which reads only measurements, time and
+:class:`PegVisibleWorld`.
 
 :class:`PegPlan` (reference, from the visible world only): minimum-jerk to ``hover_m`` above the *nominal*
 hole, a short settle, then straight down at ``descend_speed_mps`` to the nominal hole floor, and hold there;
-the orientation keeps the peg axis vertical. Replayed with S = 0 in a world whose hole is 1–2 mm off it
-lands on the rim and presses ever harder ("excess_force_jam").
+the orientation keeps the peg axis vertical. Replayed with S = 0 in a world whose hole is a fraction of a
+millimetre off it, the peg wedges on the chamfer, held off the axis by the stiff lateral impedance.
 
 :class:`PegRegulator` (phases :data:`PHASES`): ``approach`` / ``descend`` in position mode (as the plan
 moves) until the F/T reads touch-down; then Σ = TCP frame (z = peg axis into the hole), S = fx fy fz, and Ŵ
@@ -33,14 +34,18 @@ by the rim search of ``search``:
   pushed along z with ``insert_force_n``.
 
 ``hold``: seated (deep and still), it keeps pushing (``hold_force_n``; ``press_n`` under the linear law).
-The offsets (1–2 mm) lie beyond clearance + chamfer (0.95 mm), so almost every episode searches.
+With the default geometry the hidden offset lies inside the chamfer's capture, so the search runs only when
+the reference itself is off by more than the capture (a learned RFM's error); with the earlier 1–2 mm offsets
+beyond a 0.8 mm chamfer (``--set hole_offset_range_m=[0.001,0.002] --set chamfer_m=0.0008``) almost every
+episode searched.
 
 Why three laws (measured, docs/results.md, "Insert Peg's rim search and π_F"): all three insert (expert
-SR over seeds 100–199: bounded 1.00, reactive 0.99, linear 0.96), and the two memoryless ones were written
-so that π_F, which sees only the last 0.5 s of wrench and pose, would not need the bounded search's timers
-and latched direction. They did not help it: oracle + FP2 on insert_peg (25 worlds) reached up to 0.32 with
-the bounded law, 0.00–0.04 with the reactive one and 0.00–0.36 with the linear one (the upper figure trained
-on the expert's own labels). The bounded law stays the default; the others are there to measure against.
+SR over seeds 100–199: bounded 1.00, reactive 0.99, linear 0.96, with the earlier 1–2 mm offsets), and the
+two memoryless ones were written so that π_F, which sees only the last 0.5 s of wrench and pose, would not
+need the bounded search's timers and latched direction. They did not help it: with those offsets, oracle +
+FP2 on insert_peg (25 worlds) reached up to 0.32 with the bounded law, 0.00–0.04 with the reactive one and
+0.00–0.36 with the linear one (the upper figure trained on the expert's own labels). The bounded law stays
+the default; the others are there to measure against.
 """
 
 from __future__ import annotations
