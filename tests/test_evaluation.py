@@ -87,6 +87,18 @@ def test_trials_round_trip_and_reports(tmp_path: Path) -> None:
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_a_task_plugins_own_failure_category_gets_a_column_and_a_bar(tmp_path: Path) -> None:
+    """A task plugin's ``failure_category()`` may name a category FP2 does not know; it is counted, shown
+    after FP2's own columns and drawn in the failure bars."""
+    s = summarize([_trial(0, False, 0.0, "table_missed"), _trial(1, False, 0.0, "lost_contact")], DEMOS)
+    assert s.failures["table_missed"] == 1 and s.failures["lost_contact"] == 1
+    header = next(
+        line for line in summary_markdown({"fp2": s}, title="t").splitlines() if "table_missed" in line
+    )
+    assert header.endswith("| unstable_contact | table_missed |")
+    assert plot_failure_bars(tmp_path / "b.png", {"fp2": s}, title="t").read_bytes()[:4] == b"\x89PNG"
+
+
 def test_two_trial_eval_run_end_to_end(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capfd: pytest.CaptureFixture[str]
 ) -> None:

@@ -7,14 +7,14 @@ from pathlib import Path
 
 import typer
 
-from fp2.cli.options import OVERWRITE
+from fp2.cli.options import OVERWRITE, task_option
 from fp2.output_dir import check_inputs, command_output, inputs
 
 
 def register(app: typer.Typer) -> None:
     @app.command("eval")
     def eval_cmd(
-        task: str = typer.Option(..., "--task", help="Sim task to evaluate on (see `fp2 plugins`)."),
+        task: str = task_option("Sim task to evaluate on (see `fp2 plugins`)."),
         run: Path | None = typer.Option(
             None,
             "--run",
@@ -78,7 +78,7 @@ def register(app: typer.Typer) -> None:
 
     @app.command()
     def pipeline(
-        task: str = typer.Option(..., "--task", help="Sim task (see `fp2 plugins`)."),
+        task: str = task_option("Sim task (see `fp2 plugins`)."),
         out: Path = typer.Option(
             ..., "--out", help="Run directory: demos, stage outputs, run.json, eval/, report.json."
         ),

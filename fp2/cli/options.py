@@ -18,6 +18,25 @@ DATASETS = typer.Option(..., "--dataset", help="Local LeRobotDataset directory (
 JSON = typer.Option(False, "--json", help="Print JSON.")
 
 
+def _registered_task(name: str | None) -> str | None:
+    """``--task`` names a task some plugin registered (FP2's own or a third party's), else a usage error."""
+    if name is None:
+        return None
+    from fp2.plugins import PluginError, UnknownNameError, get_plugin_manager
+
+    try:
+        get_plugin_manager().task(name)
+    except (UnknownNameError, PluginError) as e:
+        raise typer.BadParameter(str(e)) from None
+    return name
+
+
+def task_option(help: str = "Task name (see `fp2 plugins`).", *, required: bool = True) -> Any:
+    """``--task``: resolved through the plugin manager, so every registered task works where a builtin
+    does and an unknown name exits 2 listing the registered ones."""
+    return typer.Option(... if required else None, "--task", help=help, callback=_registered_task)
+
+
 def out_option(what: str) -> Any:
     """``--out``: a new directory (or this command's own earlier output) for ``what``."""
     return typer.Option(..., "--out", help=f"New directory for {what} (or this command's own, to resume).")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from fp2.cli.options import OVERWRITE
+from fp2.cli.options import OVERWRITE, task_option
 
 SET_HELP = "Task parameter override key=value (repeatable), e.g. --set clearance_m=0.0002"
 
@@ -15,7 +15,7 @@ SET_HELP = "Task parameter override key=value (repeatable), e.g. --set clearance
 def register(app: typer.Typer) -> None:
     @app.command()
     def demos(
-        task: str = typer.Option(..., "--task", help="Task name (see `fp2 plugins`)."),
+        task: str = task_option(),
         episodes: int = typer.Option(..., "--episodes", min=1, help="Successful episodes to record."),
         out: Path = typer.Option(..., "--out", help="New dataset directory (LeRobotDataset v3)."),
         seed: int = typer.Option(0, "--seed", help="First seed (failed attempts are skipped)."),
@@ -47,7 +47,7 @@ def register(app: typer.Typer) -> None:
 
     @app.command()
     def video(
-        task: str = typer.Option(..., "--task", help="Task name (see `fp2 plugins`)."),
+        task: str = task_option(),
         out: Path = typer.Option(..., "--out", help="Output .mp4 path."),
         seed: int = typer.Option(0, "--seed", help="World seed of the episode."),
         variant: str | None = typer.Option(None, "--variant", help="Held-out novel-object variant."),
@@ -67,7 +67,7 @@ def register(app: typer.Typer) -> None:
 
     @app.command("sim-check")
     def sim_check_cmd(
-        task: str = typer.Option(..., "--task", help="Task name (see `fp2 plugins`)."),
+        task: str = task_option(),
         trials: int = typer.Option(10, "--trials", min=1, help="Worlds to check (three rollouts each)."),
         seed: int = typer.Option(
             777, "--seed", help="First world seed (trials use seed … seed + trials − 1)."

@@ -17,6 +17,7 @@ from fp2.cli.options import (
     out_option,
     seed_option,
     steps_option,
+    task_option,
 )
 from fp2.config import apply_overrides
 from fp2.force_policy.config import FORCE_POLICY_VARIANTS
@@ -178,8 +179,8 @@ def register(app: typer.Typer) -> None:
 
     @app.command()
     def labels(
-        task: str | None = typer.Option(
-            None, "--task", help="Generate expert demos of this task and score labels."
+        task: str | None = task_option(
+            "Generate expert demos of this task and score labels.", required=False
         ),
         episodes: int = typer.Option(5, "--episodes", min=1, help="Expert episodes to record (with --task)."),
         seed: int = typer.Option(0, "--seed", help="First world seed of the expert episodes (with --task)."),

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fp2.evaluation.records import FAILURE_ORDER, MethodSummary, TrialResult
+from fp2.evaluation.records import MethodSummary, TrialResult, failure_columns
 from fp2.metrics import demo_force_band
 
 _COLORS = {
@@ -87,7 +87,7 @@ def plot_failure_bars(out: Path, summaries: Mapping[str, MethodSummary], *, titl
     fig, ax = plt.subplots(figsize=(1.4 * len(summaries) + 2.5, 3.2), dpi=120)
     names = list(summaries)
     bottom = np.zeros(len(names))
-    for cat in ("success", *FAILURE_ORDER):
+    for cat in ("success", *failure_columns(summaries.values())):
         vals = np.array(
             [
                 round(s.success_rate * s.trials) if cat == "success" else s.failures.get(cat, 0)
@@ -95,7 +95,7 @@ def plot_failure_bars(out: Path, summaries: Mapping[str, MethodSummary], *, titl
             ],
             dtype=float,
         )
-        ax.bar(names, vals, bottom=bottom, color=_COLORS[cat], label=cat)
+        ax.bar(names, vals, bottom=bottom, color=_COLORS.get(cat), label=cat)  # a task's own: the next colour
         bottom += vals
     ax.set_ylabel("trials")
     ax.set_title(title)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import math
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -70,6 +70,12 @@ class MethodSummary:
         d = asdict(self)
         d["nfe"] = None if math.isnan(self.nfe) else self.nfe
         return d
+
+
+def failure_columns(summaries: Iterable[MethodSummary]) -> tuple[str, ...]:
+    """FP2's :data:`FAILURE_ORDER`, then any other category a task plugin's ``failure_category()`` gave."""
+    own = sorted({k for s in summaries for k in s.failures} - set(FAILURE_ORDER))
+    return (*FAILURE_ORDER, *own)
 
 
 def summarize(

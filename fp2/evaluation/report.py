@@ -8,7 +8,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from fp2.evaluation.records import FAILURE_ORDER, MethodSummary
+from fp2.evaluation.records import MethodSummary, failure_columns
 
 
 def _fmt(x: float, pct: bool = True) -> str:
@@ -41,15 +41,16 @@ def summary_markdown(summaries: Mapping[str, MethodSummary], *, title: str, cr_t
             f"| {name} | {s.trials} | {_fmt(s.mean_score)} | {_fmt(s.success_rate)} ({_fmt(lo)}–{_fmt(hi)})"
             f" | {_fmt(s.nfe, pct=False)} | {_fmt(s.contact_phase_rate)} |"
         )
+    columns = failure_columns(summaries.values())
     lines += [
         "",
         "Failure categories (count of failed trials):",
         "",
-        "| method | " + " | ".join(FAILURE_ORDER) + " |",
-        "|---|" + "---|" * len(FAILURE_ORDER),
+        "| method | " + " | ".join(columns) + " |",
+        "|---|" + "---|" * len(columns),
     ]
     for name, s in summaries.items():
-        lines.append(f"| {name} | " + " | ".join(str(s.failures.get(k, 0)) for k in FAILURE_ORDER) + " |")
+        lines.append(f"| {name} | " + " | ".join(str(s.failures.get(k, 0)) for k in columns) + " |")
     keys = sorted({k for s in summaries.values() for k in s.latency_ms})
     if keys:
         lines += [

@@ -32,10 +32,10 @@ def _layout(run: RunLayout | str | os.PathLike[str]) -> RunLayout:
 
 
 def task_instruction(task: str) -> str:
-    """The language instruction of a sim task (what the RFM is told)."""
-    from fp2_plugins.mujoco.tasks import task_module
+    """The language instruction of a registered task (what the RFM is told)."""
+    from fp2.plugins import get_plugin_manager
 
-    return str(task_module(task).INSTRUCTION)
+    return get_plugin_manager().task(task).instruction
 
 
 def load_policy_stack(

@@ -247,8 +247,24 @@ def mode_masks(config: LabelConfig) -> np.ndarray:
     return np.array(rows, dtype=np.float32)
 
 
-def label_config_for(task: str) -> LabelConfig:
-    """The preset for ``task`` (a key of :data:`TASK_LABEL_CONFIGS`), with an error listing the known ones."""
-    if task not in TASK_LABEL_CONFIGS:
-        raise ConfigError(f"no label config for task {task!r}; known: {sorted(TASK_LABEL_CONFIGS)}")
-    return TASK_LABEL_CONFIGS[task]
+def label_config_for(task: str, *, default: LabelConfig | None = None) -> LabelConfig:
+    """The preset for ``task``: a key of :data:`TASK_LABEL_CONFIGS`, else the ``label_config`` a task plugin
+    registered for it (``k=v`` overrides of :class:`LabelConfig`); ``default`` (or an error listing the
+    known presets) when neither has one."""
+    if task in TASK_LABEL_CONFIGS:
+        return TASK_LABEL_CONFIGS[task]
+    from fp2.config import apply_overrides
+    from fp2.plugins import get_plugin_manager
+
+    registered = get_plugin_manager().registry()["task"]
+    found = registered.get(task)
+    if found is not None and found.spec.label_config is not None:
+        try:
+            return apply_overrides(LabelConfig(), found.spec.label_config)
+        except ConfigError as e:
+            raise ConfigError(f"label_config of task plugin {found.plugin!r} ({task}): {e}") from None
+    if default is not None:
+        return default
+    plugins = [n for n, r in registered.items() if r.spec.label_config is not None]
+    known = sorted({*TASK_LABEL_CONFIGS, *plugins})
+    raise ConfigError(f"no label config for task {task!r}; known: {known}")

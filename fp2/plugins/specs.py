@@ -36,10 +36,27 @@ class BackendSpec(_Spec):
 
 @dataclass(frozen=True)
 class TaskSpec(_Spec):
-    """A task. ``factory(config_overrides: Sequence[str] = (), variant: str | None = None, ...)`` returns a
-    gymnasium ``Env``. ``gym_id`` is the id registered with gymnasium (e.g. ``"fp2/InsertPeg-v0"``)."""
+    """A task. ``factory(config_overrides: Sequence[str] = (), variant: str | None = None, *,
+    render_images=True, image_size=96, episode_steps=None)`` returns a gymnasium ``Env`` (for ``fp2 demos``,
+    ``sim-check``, ``labels``, ``eval`` and ``pipeline``: a :class:`fp2_plugins.mujoco.task_env.TaskEnv`,
+    whose ``expert_action()`` is the task's expert and ``failure_category()`` its failure analysis).
+
+    ``gym_id`` is the id registered with gymnasium (e.g. ``"fp2/InsertPeg-v0"``). ``instruction`` is the
+    language instruction demos record and the RFM is told (empty: the description). ``label_config`` is
+    the task's label-recovery preset as ``k=v`` overrides of :class:`fp2.labels.LabelConfig` (strings, so
+    listing plugins imports nothing; ``None``: no preset, ``fp2 labels`` asks for ``--label-config``).
+    """
 
     gym_id: str | None = None
+    instruction: str = ""
+    label_config: tuple[str, ...] | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not self.instruction:
+            object.__setattr__(self, "instruction", self.description)
+        if self.label_config is not None:
+            object.__setattr__(self, "label_config", tuple(self.label_config))
 
 
 @dataclass(frozen=True)

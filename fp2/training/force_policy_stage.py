@@ -82,17 +82,13 @@ class _EpisodeData:
 
 def _label_config(task: str | None, instruction: str) -> Any:
     from fp2.labels import LabelConfig, label_config_for
+    from fp2.plugins import get_plugin_manager
 
     if task is not None:
         return label_config_for(task)
-    try:
-        from fp2_plugins.mujoco.tasks import TASKS, task_module
-
-        for name in TASKS:
-            if instruction == task_module(name).INSTRUCTION:
-                return label_config_for(name)
-    except ImportError:
-        pass
+    for registered in get_plugin_manager().list("task"):  # a dataset from elsewhere: match its instruction
+        if instruction == registered.spec.instruction:
+            return label_config_for(registered.spec.name, default=LabelConfig())
     return LabelConfig()
 
 

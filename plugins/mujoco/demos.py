@@ -36,11 +36,12 @@ def record_demos(
     training target carries no motion that depends on the world's unobservable part (the compliant
     millimetres the force axes absorbed show up in ``observation.state``, not in ``action``).
     """
-    from fp2_plugins.mujoco.tasks import make_task_env, task_module
+    from fp2.plugins import get_plugin_manager
+    from fp2_plugins.mujoco.tasks import make_task_env
 
     if episodes < 1:
         raise ValueError(f"--episodes: expected >= 1, got {episodes}")
-    instruction = task_module(task).INSTRUCTION
+    instruction = get_plugin_manager().task(task).instruction
     env = make_task_env(task, overrides, variant, render_images=True, image_size=image_size)
     features = demo_features(CAMERAS, (image_size, image_size), task=task)
     features["observation.wrench"]["info"] = {

@@ -36,9 +36,9 @@ def make_sim_panda(tool: str | ToolSpec = "pad", config_overrides: Sequence[str]
 
 
 def _make_task(name: str, *args: Any, **kwargs: Any) -> Any:
-    from fp2_plugins.mujoco.tasks import make_task_env
+    from fp2_plugins.mujoco.tasks import build_builtin_task
 
-    return make_task_env(name, *args, **kwargs)
+    return build_builtin_task(name, *args, **kwargs)
 
 
 @hookimpl
@@ -61,5 +61,6 @@ def fp2_register_tasks(register: Callable[[TaskSpec], None]) -> None:
                 factory=partial(_make_task, entry.name),
                 description=entry.description,
                 gym_id=entry.gym_id,
+                instruction=entry.instruction,
             )
         )

@@ -22,7 +22,6 @@ from fp2_plugins.mujoco.command import pack_command
 from fp2_plugins.mujoco.sim_robot import SimArmConfig
 from fp2_plugins.mujoco.task_env import SceneSpec, TaskEnv, TaskEnvConfig
 
-INSTRUCTION = "press the table"
 DESCRIPTION = "press a table of uncertain height with a set force and hold it"
 DOWN = np.array([0.0, 1.0, 0.0, 0.0])  # TCP z pointing down at the table (wxyz)
 Z_FORCE = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])  # S: force control along the TCP's z only

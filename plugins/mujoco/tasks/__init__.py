@@ -25,6 +25,7 @@ __all__ = [
     "ACTION_VIEWS",
     "TASKS",
     "TaskEntry",
+    "build_builtin_task",
     "configure_task",
     "make_gym_env",
     "make_task_env",
@@ -40,17 +41,29 @@ def task_module(name: str) -> ModuleType:
     return importlib.import_module(TASKS[name].module)
 
 
-def make_task_env(
+def build_builtin_task(
     name: str, config_overrides: Sequence[str] = (), variant: str | None = None, **env_kwargs: Any
 ) -> Any:
-    """Build task ``name`` with ``k=v`` overrides of its config and an optional held-out variant.
-
-    The env's ``make_twin()`` builds another env of the same task and config without cameras (the
-    privileged camera plan runs the expert there)."""
+    """One of FP2's four tasks (the factory the ``mujoco`` plugin registers); use :func:`make_task_env`."""
     module = task_module(name)
     if variant is not None and variant not in module.VARIANTS:
         raise ValueError(f"variant {variant!r} of task {name!r}: expected one of {sorted(module.VARIANTS)}")
-    env = module.make_env(tuple(config_overrides), variant, **env_kwargs)
+    return module.make_env(tuple(config_overrides), variant, **env_kwargs)
+
+
+def make_task_env(
+    name: str, config_overrides: Sequence[str] = (), variant: str | None = None, **env_kwargs: Any
+) -> Any:
+    """Build task ``name`` — any registered task plugin's, FP2's four included — with ``k=v`` overrides of
+    its config and an optional held-out variant (an unknown name is the plugin manager's error, listing
+    the registered tasks).
+
+    The env's ``make_twin()`` builds another env of the same task and config without cameras (the
+    privileged camera plan runs the expert there)."""
+    from fp2.plugins import get_plugin_manager
+
+    factory = get_plugin_manager().task(name).factory
+    env = factory(tuple(config_overrides), variant, **env_kwargs)
     twin_kwargs = {**env_kwargs, "render_images": False}
     env.make_twin = lambda: make_task_env(name, config_overrides, variant, **twin_kwargs)
     return env

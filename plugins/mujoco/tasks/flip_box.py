@@ -42,6 +42,7 @@ import numpy as np
 
 from fp2_plugins.mujoco.arm import SceneConfig, pusher_tool, sliding_contact_xml, table_xml
 from fp2_plugins.mujoco.sim_robot import SimArmConfig
+from fp2_plugins.mujoco.task_catalog import TASKS
 from fp2_plugins.mujoco.task_env import SceneSpec, TaskEnv, TaskEnvConfig
 from fp2_plugins.mujoco.tasks.flip_box_expert import (
     PHASES,
@@ -56,7 +57,7 @@ from fp2_plugins.mujoco.tasks.flip_box_expert import (
     tool_quat,
 )
 
-INSTRUCTION = "flip the box up onto its side against the stop"
+INSTRUCTION = TASKS["flip_box"].instruction
 DESCRIPTION = (
     "pivot a box about an edge against a stop until it stands (contact point and force direction vary)"
 )

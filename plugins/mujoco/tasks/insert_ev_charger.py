@@ -42,6 +42,7 @@ import numpy as np
 from fp2.control.frames import axis_angle_to_quat, mat_to_quat, quat_error, quat_mul, quat_to_mat
 from fp2_plugins.mujoco.arm import ToolGeom, ToolSpec
 from fp2_plugins.mujoco.sim_robot import IKError
+from fp2_plugins.mujoco.task_catalog import TASKS
 from fp2_plugins.mujoco.task_env import SceneSpec, TaskEnv, TaskEnvConfig
 from fp2_plugins.mujoco.tasks.insert_ev_charger_expert import PHASES, EVPlan, EVRegulator, EVVisibleWorld
 
@@ -55,7 +56,7 @@ __all__ = [
     "make_env",
 ]
 
-INSTRUCTION = "insert the charger plug into the socket"
+INSTRUCTION = TASKS["insert_ev_charger"].instruction
 DESCRIPTION = (
     "Push a rigidly held EV-charger plug along the axis of a tilted, yawed socket past a spring detent that "
     "needs 28-45 N (partly unobservable) until it clicks and seats; pose replay stalls for lack of force."

@@ -38,6 +38,7 @@ import numpy as np
 
 from fp2_plugins.mujoco.arm import ToolGeom, ToolSpec, table_xml
 from fp2_plugins.mujoco.sim_robot import SimArmConfig
+from fp2_plugins.mujoco.task_catalog import TASKS
 from fp2_plugins.mujoco.task_env import SceneSpec, TaskEnv, TaskEnvConfig
 from fp2_plugins.mujoco.tasks.insert_peg_expert import (
     DOWN_QUAT,
@@ -59,7 +60,7 @@ __all__ = [
     "make_env",
 ]
 
-INSTRUCTION = "insert the peg into the hole"
+INSTRUCTION = TASKS["insert_peg"].instruction
 DESCRIPTION = (
     "Insert a rigidly held 10 mm round peg into a hole with 0.15 mm radial clearance and a small chamfer in "
     "a block whose exact position (1-2 mm), height and friction the cameras cannot see; pose replay jams on "

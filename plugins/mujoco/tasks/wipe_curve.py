@@ -34,6 +34,7 @@ import numpy as np
 
 from fp2.control.frames import mat_to_quat
 from fp2_plugins.mujoco.arm import ToolGeom, ToolSpec, sliding_contact_xml, table_xml
+from fp2_plugins.mujoco.task_catalog import TASKS
 from fp2_plugins.mujoco.task_env import SceneSpec, TaskEnv, TaskEnvConfig
 from fp2_plugins.mujoco.tasks.wipe_curve_expert import (
     PHASES,
@@ -45,7 +46,7 @@ from fp2_plugins.mujoco.tasks.wipe_curve_expert import (
     rot_z,
 )
 
-INSTRUCTION = "wipe the marked regions of the curved surface"
+INSTRUCTION = TASKS["wipe_curve"].instruction
 DESCRIPTION = "wipe marked regions of a curved surface while keeping the contact force in a band (CR)"
 RGBA = tuple[float, float, float, float]
 _DOWN_AT_YAW0 = np.diag([1.0, -1.0, -1.0])  # TCP pointing down, x along the world x
