@@ -138,7 +138,7 @@ def test_plain_save_load_round_trip_and_bad_checkpoints(backend, tmp_path: Path)
     loaded = type(backend).load(tmp_path / "plain", noise_seed=0)
     assert not lora.is_lora_wrapped(loaded.module)
     assert _same(loaded.infer(batch), backend.infer(batch))
-    with pytest.raises(CheckpointError, match="fp2"):
+    with pytest.raises(CheckpointError, match=r"missing config\.json"):  # neither FP2's nor lerobot's layout
         type(backend).load(tmp_path)
     (tmp_path / "plain" / "model.safetensors").write_bytes(b"not safetensors")
     with pytest.raises(CheckpointError, match=r"model\.safetensors"):

@@ -28,6 +28,10 @@ def _save_with_lerobot(name: str, backend: Any, root: Path) -> tuple[Path, dict[
 
         save_parts(backend.parts, root / "wan")
         backend.policy.config.model_id = str(root / "wan")
+    elif name == "groot":
+        _write_groot_base(backend, root)
+        backend.policy.config.base_model_path = str(root / "base")
+        overrides["max_instruction_tokens"] = 16  # FP2's prompt length, not in lerobot's config
     backend.policy.save_pretrained(ckpt)
     if name in ("pi0", "pi05"):
         from fp2_adapters.pi.config import TinyPiArchitecture
@@ -37,7 +41,20 @@ def _save_with_lerobot(name: str, backend: Any, root: Path) -> tuple[Path, dict[
     return ckpt, overrides
 
 
-@pytest.mark.parametrize("name", ["pi0", "pi05", "lingbot_va", "fastwam"])
+def _write_groot_base(backend: Any, root: Path) -> None:
+    """What a lerobot GR00T checkpoint points at for its architecture: the base model's config
+    (``base_model_path``, a ``GR00TN17Config``) naming its backbone directory (Qwen3-VL config + tokenizer),
+    each written with lerobot's / transformers' own ``save_pretrained``."""
+    from lerobot.policies.groot.groot_n1_7 import GR00TN17Config
+    from transformers import Qwen3VLConfig
+
+    Qwen3VLConfig(**backend.backbone_config).save_pretrained(root / "backbone")
+    backend.tokenizer.save_pretrained(str(root / "backbone"))
+    config = GR00TN17Config(**{**backend.model_config, "model_name": str(root / "backbone")})
+    config.save_pretrained(root / "base")
+
+
+@pytest.mark.parametrize("name", ["pi0", "pi05", "groot", "lingbot_va", "fastwam"])
 def test_a_lerobot_saved_policy_loads_as_a_backend_with_the_same_chunk(name: str, tmp_path: Path) -> None:
     factory = get_plugin_manager().backend(name).factory
     backend = factory(tiny=True, noise_seed=0)
@@ -52,6 +69,26 @@ def test_a_lerobot_saved_policy_loads_as_a_backend_with_the_same_chunk(name: str
     train = loaded.make_fake_batch(4, with_actions=True)
     loaded.fit_normalization(train["observation.state"], train["action"], train["action_is_pad"])
     assert not loaded.needs_normalization
+
+
+def test_a_lerobot_saved_groot_names_the_missing_architecture(tmp_path: Path) -> None:
+    """lerobot's GR00T save holds no architecture (head counts, M-RoPE sections and deepstack layers are not
+    in the tensor shapes): it comes from ``base_model_path``; one FP2 cannot read is a one-line error."""
+    from fp2.checkpoint import CheckpointError
+    from fp2_adapters.groot.lerobot_saved import lerobot_architecture
+
+    factory = get_plugin_manager().backend("groot").factory
+    backend = factory(tiny=True)
+    backend.policy.config.base_model_path = "someone/groot-n1.7-finetune"  # a hub id, not downloaded
+    backend.policy.save_pretrained(tmp_path / "ckpt")
+    with pytest.raises(CheckpointError, match=r"base_model_path 'someone/groot-n1\.7-finetune'") as e:
+        factory(checkpoint=str(tmp_path / "ckpt"))
+    assert "\n" not in str(e.value)
+    # lerobot's default base: its N1.7 config (lerobot's defaults mirror it), the Cosmos-Reason2 backbone.
+    backend.policy.config.base_model_path = "nvidia/GR00T-N1.7-3B"
+    model, backbone = lerobot_architecture(tmp_path, backend.policy.config)
+    assert model["backbone_embedding_dim"] == 2048 and model["select_layer"] == 16
+    assert backbone["text_config"]["hidden_size"] == 2048 and model["max_action_dim"] == 16
 
 
 @pytest.fixture(scope="module")

@@ -39,11 +39,11 @@ from fp2.checkpoint import CheckpointError
 from fp2.config import ConfigError, config_from_dict, config_to_dict
 from fp2_adapters.groot import batch as batch_io
 from fp2_adapters.groot.config import GrootBackendConfig, tiny_backend_config, tiny_model_configs
+from fp2_adapters.groot.lerobot_saved import TOKENIZER_DIR
 from fp2_adapters.groot.tcp_codec import MODEL_ACTION_DIM, TcpDeltaCodec, fake_tcp_batch
 from fp2_adapters.lerobot_policy import LerobotPolicyBackend
 
 CHECKPOINT_TYPE = "fp2.groot"
-TOKENIZER_DIR = "tokenizer"
 LORA_TARGET_MODULES = ("q_proj", "v_proj", "to_q", "to_k", "to_v")
 
 
@@ -291,33 +291,45 @@ class GrootBackend(LerobotPolicyBackend):
         self.tokenizer.save_pretrained(str(directory / TOKENIZER_DIR))
 
     @classmethod
-    def load(cls, directory: str | os.PathLike[str], **runtime_overrides: Any) -> GrootBackend:
-        """Rebuild from :meth:`save`'s directory offline (no hub, no random init of the weights)."""
-        from transformers import AutoTokenizer
+    def load(cls, directory: str | os.PathLike[str], **overrides: Any) -> GrootBackend:
+        """Rebuild from :meth:`save`'s directory, or from one lerobot's ``save_pretrained`` wrote (see
+        :mod:`~fp2_adapters.groot.lerobot_saved`), offline (no hub, no random init of the weights).
 
+        ``overrides``: with ``fp2/`` only the runtime fields (``noise_seed``, ``use_bf16``,
+        ``action_period_s``); without it any :class:`GrootBackendConfig` field lerobot's config does not fix
+        (e.g. ``max_instruction_tokens``, ``token_source``)."""
+        from fp2_adapters.groot import lerobot_saved
         from fp2_adapters.groot.build import build_policy, load_lerobot_weights, read_lerobot_config
+        from fp2_adapters.lerobot_policy import FP2_DIR
 
         d = Path(directory)
-        allowed = {"noise_seed", "use_bf16", "action_period_s"}
-        if set(runtime_overrides) - allowed:
-            raise ConfigError(
-                f"GrootBackend.load: {sorted(set(runtime_overrides) - allowed)} are fixed by checkpoint {d}; "
-                f"only {sorted(allowed)} can be overridden"
-            )
-        config, fp2_config, stats = cls.read_fp2(d, runtime_overrides)
-        try:
-            model_config, backbone_config = fp2_config["model"], fp2_config["backbone"]
-        except KeyError as e:
-            raise CheckpointError(f"GR00T checkpoint {d}: invalid fp2 config (missing {e})") from e
         lerobot_config = read_lerobot_config(d)
+        if (d / FP2_DIR).is_dir():
+            allowed = {"noise_seed", "use_bf16", "action_period_s"}
+            if set(overrides) - allowed:
+                raise ConfigError(
+                    f"GrootBackend.load: {sorted(set(overrides) - allowed)} are fixed by checkpoint {d}; "
+                    f"only {sorted(allowed)} can be overridden"
+                )
+            config, fp2_config, stats = cls.read_fp2(d, overrides)
+            try:
+                model_config, backbone_config = fp2_config["model"], fp2_config["backbone"]
+            except KeyError as e:
+                raise CheckpointError(f"GR00T checkpoint {d}: invalid fp2 config (missing {e})") from e
+        else:
+            fixed = lerobot_saved.lerobot_backend_values(d, lerobot_config)
+            if set(overrides) & set(fixed):
+                raise ConfigError(
+                    f"GrootBackend.load: {sorted(set(overrides) & set(fixed))} are fixed by {d}/config.json"
+                )
+            config, _, stats = cls.read_fp2(d, {**fixed, **overrides})
+            model_config, backbone_config = lerobot_saved.lerobot_architecture(d, lerobot_config)
         lerobot_config.use_bf16 = config.use_bf16
         policy = build_policy(
             config, model_config, backbone_config, lerobot_config=lerobot_config, skip_init=True
         )
         load_lerobot_weights(policy, d)
-        if not (d / TOKENIZER_DIR).is_dir():
-            raise CheckpointError(f"GR00T checkpoint {d}: missing {TOKENIZER_DIR}/")
-        tokenizer = AutoTokenizer.from_pretrained(str(d / TOKENIZER_DIR), local_files_only=True)
+        tokenizer = lerobot_saved.lerobot_tokenizer(d, model_config)
         backend = cls(config, policy, tokenizer, model_config, backbone_config, checkpoint_path=str(d))
         backend.set_codec_stats(stats, d)
         backend.eval()

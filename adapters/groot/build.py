@@ -137,6 +137,7 @@ def write_lerobot_layout(directory: Path, lerobot_config: Any, state: Mapping[st
 
 def read_lerobot_config(directory: str | os.PathLike[str], policy_type: str = "groot") -> Any:
     """The lerobot policy config in ``directory/config.json``; its ``type`` must be ``policy_type``."""
+    import lerobot.policies  # noqa: F401  (registers every policy's config type for the decoder)
     from lerobot.configs.policies import PreTrainedConfig
 
     d = Path(directory)
