@@ -78,7 +78,11 @@ def _run_pipeline(config: PipelineConfig, out: Path, log: Any) -> dict[str, Any]
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    tasks = [config.task] + ([t for t in TASKS if t != config.task] if config.other_task_episodes else [])
+    # The other tasks' demos feed only stage 0 (the toy pre-trained here); every other run would record
+    # them for nothing (30 demos, minutes).
+    pretrains = config.backend == "toy" and config.base is None
+    others = [t for t in TASKS if t != config.task] if config.other_task_episodes and pretrains else []
+    tasks = [config.task, *others]
     demos: dict[str, str] = {}
     for i, task in enumerate(tasks):
         rel = f"demos/{task}"
