@@ -8,7 +8,8 @@ patch) whose mean velocity along the previous patch's z exceeds ``push_through_s
 that patch's normal, as an anchoring push (in its own Σ, whose z follows the motion, it neither
 slides nor turns). The contact may be a mere *touch*: a free patch with one sample over
 the contact threshold (a chamfer brushed on the way in, diluted by the patch mean) that is followed
-by motion along that sample's force becomes an anchoring contact itself. This runs on patches
+by motion along that sample's force becomes an anchoring contact itself, and so does a sliding patch
+followed by motion along its peak force (a peg brushing the chamfer as it drops in). This runs on patches
 *before* smoothing, so that a brief touch followed by a long push-through is one confident run
 rather than a blip to absorb; a pushed patch's confidence is its speed margin.
 """
@@ -36,11 +37,14 @@ def push_through_patches(
     speed_th = config.push_through_speed_mps
     if speed_th <= 0:
         return mode, confidence, normals, pushed
-    free = int(InteractionMode.FREE)
+    free, sliding = int(InteractionMode.FREE), int(InteractionMode.SLIDING)
     for k in range(1, len(mode)):
         if mode[k] != free:
             continue
-        touch = mode[k - 1] == free and stats.peak_ratio[k - 1] > 1.0
+        # A touch: a free patch with one sample over the threshold, or a sliding patch (a chamfer brushed
+        # while dropping in: its Σ z is ⟂ the motion by construction, so only the force can say where the
+        # push went).
+        touch = mode[k - 1] in (free, sliding) and stats.peak_ratio[k - 1] > 1.0
         if mode[k - 1] == free and not touch:
             continue
         z = normals[k - 1]

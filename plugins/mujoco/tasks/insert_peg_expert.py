@@ -289,7 +289,10 @@ class PegRegulator:
         if self.phase in (0, 1):
             if self.phase == 0 and m.time_s >= self.descend_start_s:
                 self._enter(1)
-            if fz > c.contact_force_n or inside:
+            # A peg that slides into the bore without a touch stays in position mode (it follows the plan
+            # into the bore) until the floor or a wall pushes back: force mode into a void is a mode no
+            # wrench or motion shows, so the demos' labels could not recover it.
+            if fz > c.contact_force_n:
                 self._z_touch = float(pos[2])
                 self._entered = inside
                 self._feel[:] = 0.0
