@@ -4,7 +4,9 @@ shapes, and ψ at each backend's *real* token shape (full-size backbones are too
 Real token shapes (S, D) of the full-size models, batch 1:
 - pi0: 3 cameras × 256 SigLIP tokens + 48 language tokens = 816, PaliGemma width 2048;
 - pi05: 3 × 256 + 200 language/state tokens = 968, width 2048;
-- groot: GR00T N1.7 backbone (Cosmos-Reason2 / Qwen3-VL-2B) features, ~2 × 256 image + 64 text, width 2048;
+- groot: GR00T N1.7 backbone (Cosmos-Reason2 / Qwen3-VL-2B) features: two 256² cameras at patch 16 with 2×2
+  merging (64 tokens each) + FP2's prompt = 188 tokens of width 2048 (the full-size build of
+  :mod:`fp2.bench.gpu_check`, pinned in tests/test_gpu_check.py);
 - lingbot_va: the predicted future-frame tokens tapped on its transformer, (128, 3072) (lerobot note);
 - lawam: FP2's LaWAM-style model at full size — visual 2 × 256 + instruction 32 + subgoal 64, width 1024;
 - toy: the default toy RFM, (145, 128).
@@ -25,7 +27,7 @@ REAL_TOKEN_SHAPES: dict[str, tuple[int, int]] = {
     "toy": (145, 128),
     "pi0": (816, 2048),
     "pi05": (968, 2048),
-    "groot": (576, 2048),
+    "groot": (188, 2048),
     "lingbot_va": (128, 3072),
     "lawam": (608, 1024),
 }
