@@ -52,15 +52,15 @@ def _tile_stats(tokens, t0, n, valid, eps, mean, rstd) -> bool:  # pragma: no co
 
 @njit(fastmath=_FASTMATH, boundscheck=False, cache=True, nogil=True)
 def _tile_scores(tokens, t0, n, keys, score) -> None:  # pragma: no cover - numba
-    """``score[h, i] = keys[h] · tokens[t0 + i]`` for the tile, 2 tokens × 4 heads per sweep over ``D``."""
+    """``score[h, i] = keys[h] · tokens[t0 + i]`` for the tile, 2 tokens × 4 heads per sweep over ``D`` (an
+    odd tile's last token is paired with itself)."""
     hp, dim = keys.shape
-    pairs = n - n % 2
-    for i in range(0, pairs, 2):
-        s = t0 + i
+    for i in range(0, n, 2):
+        s, s2 = t0 + i, t0 + min(i + 1, n - 1)
         for h in range(0, hp, HEAD_GROUP):
             a0 = a1 = a2 = a3 = b0 = b1 = b2 = b3 = np.float32(0.0)
             for j in range(dim):
-                c, d = tokens[s, j], tokens[s + 1, j]
+                c, d = tokens[s, j], tokens[s2, j]
                 k0, k1, k2, k3 = keys[h, j], keys[h + 1, j], keys[h + 2, j], keys[h + 3, j]
                 a0 += k0 * c
                 a1 += k1 * c
@@ -71,18 +71,9 @@ def _tile_scores(tokens, t0, n, keys, score) -> None:  # pragma: no cover - numb
                 b2 += k2 * d
                 b3 += k3 * d
             score[h, i], score[h + 1, i], score[h + 2, i], score[h + 3, i] = a0, a1, a2, a3
-            score[h, i + 1], score[h + 1, i + 1], score[h + 2, i + 1], score[h + 3, i + 1] = b0, b1, b2, b3
-    for i in range(pairs, n):
-        s = t0 + i
-        for h in range(0, hp, HEAD_GROUP):
-            a0 = a1 = a2 = a3 = np.float32(0.0)
-            for j in range(dim):
-                c = tokens[s, j]
-                a0 += keys[h, j] * c
-                a1 += keys[h + 1, j] * c
-                a2 += keys[h + 2, j] * c
-                a3 += keys[h + 3, j] * c
-            score[h, i], score[h + 1, i], score[h + 2, i], score[h + 3, i] = a0, a1, a2, a3
+            if i + 1 < n:
+                k = i + 1
+                score[h, k], score[h + 1, k], score[h + 2, k], score[h + 3, k] = b0, b1, b2, b3
 
 
 @njit(fastmath=_FASTMATH, boundscheck=False, cache=True, nogil=True)
