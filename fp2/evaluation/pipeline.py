@@ -103,10 +103,8 @@ def _run_pipeline(config: PipelineConfig, out: Path, log: Any) -> dict[str, Any]
     }
     (out / RUN_FILE).write_text(json.dumps(run, indent=2) + "\n")
     task_demos = [out / demos[config.task]]
-    base: Path | None = None
-    if config.base is not None:
-        base = Path(config.base)
-    elif config.backend == "toy":
+    base = Path(config.base) if config.base is not None else None
+    if pretrains:
         if not _done(out / "s0_pretrain", "model.safetensors"):
             log("[pipeline] stage 0: pretrain toy RFM")
             cfg = TrainConfig(steps=config.pretrain_steps, batch_size=32, lr=1e-3, warmup_steps=50)
