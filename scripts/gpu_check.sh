@@ -3,6 +3,7 @@
 # download) timed beside ψ + one π_F step on one GPU; writes the JSON report with overhead_vs_backend.
 #
 #   bash scripts/gpu_check.sh [REPORT.json] [--device cuda|cpu] [--tiny] [--deadline-s S] [--backend NAME]...
+#                             [--overwrite]   (an existing report is refused without it)
 #
 # The report goes to $OUT/gpu_check.json when $OUT is set, else to REPORT.json (the first argument).
 # Refuses (exit 2) without a CUDA device unless given --device cpu --tiny (the CPU test of this script).

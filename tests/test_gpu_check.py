@@ -183,3 +183,14 @@ def test_full_size_pi05_builds_offline_with_lerobots_default_config(monkeypatch:
     assert sum(p.numel() for p in params if p.dtype == torch.bfloat16) == 3_609_853_952
     assert (backend.num_tokens, backend.token_dim) == (968, 2048)
     assert backend.policy.config.chunk_size == 50 and backend.policy.config.num_inference_steps == 10
+
+
+def test_script_refuses_to_replace_a_report_it_did_not_write(tmp_path: Path) -> None:
+    (tmp_path / "gpu_check.json").write_text("{}\n")
+    result = _script("--device", "cpu", "--tiny", "--deadline-s", "0", out_dir=tmp_path)
+    assert result.returncode == 2
+    assert "already exists" in result.stderr and "--overwrite" in result.stderr
+    assert (tmp_path / "gpu_check.json").read_text() == "{}\n"
+    again = _script("--device", "cpu", "--tiny", "--deadline-s", "0", "--overwrite", out_dir=tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert json.loads((tmp_path / "gpu_check.json").read_text())["config"]["tiny"] is True

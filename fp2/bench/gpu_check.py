@@ -319,12 +319,16 @@ def main(
     tiny: bool = typer.Option(False, "--tiny", help="The tiny configs (the CPU test of this check)."),
     deadline_s: float = typer.Option(DEFAULT_DEADLINE_S, "--deadline-s", help="Global time box, seconds."),
     backend: list[str] = typer.Option(list(BACKENDS), "--backend", help="Backends to measure, in order."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing report at OUT."),
 ) -> None:
     """Time π0.5 and GR00T chunks beside ψ + one π_F step on one device; write the JSON report."""
+    from fp2.output_dir import OutputError, check_output_file
+
     try:
         config = GpuCheckConfig(device=device, tiny=tiny, deadline_s=deadline_s, backends=tuple(backend))
         check_device(config)
-    except (ValueError, RuntimeError) as e:
+        check_output_file(out, suffix=".json", overwrite=overwrite)
+    except (ValueError, RuntimeError, OutputError) as e:
         typer.echo(str(e) if str(e).startswith("gpu_check:") else f"gpu_check: {e}", err=True)
         raise typer.Exit(2) from None
     report = run_gpu_check(config, out)
