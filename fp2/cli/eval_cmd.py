@@ -8,29 +8,18 @@ from pathlib import Path
 import typer
 
 from fp2.cli.options import OVERWRITE, task_option
-from fp2.output_dir import check_inputs, command_output, inputs
+from fp2.cli.run_options import ADAPTED, COMPRESSOR, FORCE_POLICY, RUN, load_checked_run, run_inputs
+from fp2.output_dir import command_output
 
 
 def register(app: typer.Typer) -> None:
     @app.command("eval")
     def eval_cmd(
         task: str = task_option("Sim task to evaluate on (see `fp2 plugins`)."),
-        run: Path | None = typer.Option(
-            None,
-            "--run",
-            help="A run: a directory with run.json (`fp2 pipeline`) or holding the stage outputs.",
-        ),
-        adapted: Path | None = typer.Option(
-            None, "--adapted", help="Stage-1 output (`fp2 adapt`); default: the one --compressor names."
-        ),
-        compressor: Path | None = typer.Option(
-            None,
-            "--compressor",
-            help="Stage-2 output (`fp2 train compressor`); default: the one --force-policy names.",
-        ),
-        force_policy: Path | None = typer.Option(
-            None, "--force-policy", help="Stage-3 output (`fp2 train force-policy`)."
-        ),
+        run: Path | None = RUN,
+        adapted: Path | None = ADAPTED,
+        compressor: Path | None = COMPRESSOR,
+        force_policy: Path | None = FORCE_POLICY,
         demos: list[Path] = typer.Option(
             [],
             "--demos",
@@ -41,6 +30,12 @@ def register(app: typer.Typer) -> None:
         no_fp2: bool = typer.Option(False, "--no-fp2", help="Foundation policy alone (S = 0, impedance)."),
         regen: bool = typer.Option(
             False, "--regen", help="π_F's action re-generation head drives the motion."
+        ),
+        regulator: bool = typer.Option(
+            False,
+            "--regulator",
+            help="Sim only: the task's feedback-only regulator sets (Σ, S, Ŵ) in place of π_F — the "
+            "runtime bound of this RFM (what a perfect π_F would reach with its motion).",
         ),
         policy_variant: str | None = typer.Option(
             None,
@@ -73,17 +68,13 @@ def register(app: typer.Typer) -> None:
         Give the run as --run DIR, or its stage outputs (--force-policy alone finds the rest)."""
         viewed = _trial_list(view_trials)
         from fp2.evaluation.run_eval import EvalSpec, evaluate
-        from fp2.evaluation.run_layout import load_run
 
-        method = "foundation" if no_fp2 else ("regen" if regen else "fp2")
-        given = inputs("--adapted", [adapted]) + inputs("--compressor", [compressor])
-        given += inputs("--force-policy", [force_policy]) + inputs("--demos", demos)
-        reads = inputs("--run", [run], out_may_lie_inside=True) + given
+        if no_fp2 + regen + regulator > 1:
+            raise typer.BadParameter("give at most one of --no-fp2, --regen, --regulator")
+        method = "foundation" if no_fp2 else ("regen" if regen else ("regulator" if regulator else "fp2"))
+        reads = run_inputs(run, adapted, compressor, force_policy, demos)
         with command_output(out, "fp2 eval", reads=reads, overwrite=overwrite):
-            layout = load_run(
-                run, adapted=adapted, compressor=compressor, force_policy=force_policy, demos=demos
-            )
-            check_inputs(out, inputs("an input of the run", layout.paths()))  # the stages found by reading
+            layout = load_checked_run(out, run, adapted, compressor, force_policy, demos)
             spec = EvalSpec(task, layout, method, policy_variant=policy_variant, variant=variant,
                             overrides=tuple(overrides))  # fmt: skip
             summary = evaluate(spec, trials, seed, out, workers=workers, view_trials=viewed, rerun=rerun)

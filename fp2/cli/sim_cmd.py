@@ -1,4 +1,5 @@
-"""Sim commands: ``fp2 demos`` (record expert demos) and ``fp2 sim-check`` (expert vs pure pose replay)."""
+"""Sim commands: ``fp2 demos`` (record expert demos), ``fp2 video``, ``fp2 sim-check`` (expert vs pure pose
+replay vs the regulation bound) and ``fp2 corrections`` (a trained stack's episodes, regulator-labelled)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from pathlib import Path
 import typer
 
 from fp2.cli.options import OVERWRITE, task_option
+from fp2.cli.run_options import ADAPTED, COMPRESSOR, FORCE_POLICY, RUN, load_checked_run, run_inputs
 
 SET_HELP = "Task parameter override key=value (repeatable), e.g. --set clearance_m=0.0002"
 
@@ -85,3 +87,56 @@ def register(app: typer.Typer) -> None:
             return
         for key, value in result.items():
             typer.echo(f"{key:28s} {value}")
+
+    @app.command()
+    def corrections(
+        task: str = task_option(),
+        episodes: int = typer.Option(
+            ..., "--episodes", min=1, help="Episodes of the trained stack to record."
+        ),
+        out: Path = typer.Option(
+            ..., "--out", help="New dataset directory (LeRobotDataset v3 + fp2_labels/)."
+        ),
+        run: Path | None = RUN,
+        adapted: Path | None = ADAPTED,
+        compressor: Path | None = COMPRESSOR,
+        force_policy: Path | None = FORCE_POLICY,
+        policy_variant: str | None = typer.Option(
+            None,
+            "--policy-variant",
+            help="Which trained π_F variant of the run.",
+            show_default="fp2, else the only one",
+        ),
+        seed: int = typer.Option(
+            50_000, "--seed", help="First world seed (apart from the demos' and the test worlds')."
+        ),
+        variant: str | None = typer.Option(None, "--variant", help="Held-out novel-object variant."),
+        image_size: int = typer.Option(64, "--image-size", min=8, help="Camera resolution (square)."),
+        overrides: list[str] = typer.Option([], "--set", help=SET_HELP),
+        overwrite: bool = OVERWRITE,
+    ) -> None:
+        """Sim only (DAgger): record a trained FP2 stack's own episodes, each step labelled with the task's
+        feedback-only regulator's (Σ, S, Ŵ); train stages 2–3 on the demos plus this dataset."""
+        from rich.progress import Progress
+
+        from fp2.output_dir import command_output
+        from fp2_plugins.mujoco.corrections import record_corrections
+
+        reads = run_inputs(run, adapted, compressor, force_policy)
+        with command_output(out, "fp2 corrections", reads=reads, overwrite=overwrite), Progress() as bar:
+            layout = load_checked_run(out, run, adapted, compressor, force_policy)
+            job = bar.add_task(f"corrections {task}", total=episodes)
+            result = record_corrections(
+                layout,
+                task,
+                episodes,
+                out,
+                seed=seed,
+                policy_variant=policy_variant,
+                image_size=image_size,
+                overrides=overrides,
+                variant=variant,
+                progress=lambda i: bar.update(job, completed=i + 1),
+                overwrite=True,  # command_output checked --out; the writer swaps the dataset into it
+            )
+        typer.echo(json.dumps({k: v for k, v in result.items() if k != "episodes_detail"}))

@@ -9,11 +9,11 @@ unchanged (the proxy only reads).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 
-from fp2.robots.interface import Robot, RobotCommand, RobotState
+from fp2.robots.interface import Robot, RobotState
+from fp2.robots.proxy import RobotProxy
 
 VIEW_EVERY_STEPS = 5  # at 50 Hz: 10 frames per second — enough to follow a contact, small on disk
 
@@ -49,19 +49,14 @@ class FrameRecorder:
             self.images[cam].append(np.array(images[cam], dtype=np.uint8, copy=True))
 
 
-class _RecordingRobot:
+class _RecordingRobot(RobotProxy):
     """The wrapped robot, unchanged, except that each :meth:`read_state` (one per 50 Hz step after
     :meth:`reset`) may also read the cameras for the recorder."""
 
     def __init__(self, robot: Robot, recorder: FrameRecorder) -> None:
-        self._robot = robot
+        super().__init__(robot)
         self._recorder = recorder
         self._step = 0
-        self.period_s = robot.period_s
-        self.law_ticks_per_period = robot.law_ticks_per_period
-
-    def __getattr__(self, name: str) -> Any:  # optional extras (privileged_observation, close, …)
-        return getattr(self._robot, name)
 
     def reset(self, seed: int | None = None) -> RobotState:
         self._step = 0
@@ -72,16 +67,3 @@ class _RecordingRobot:
         self._recorder._sample(self._step, self._robot)
         self._step += 1
         return state
-
-    def read_images(self, cameras: Sequence[str]) -> dict[str, np.ndarray]:
-        return self._robot.read_images(cameras)
-
-    def send(self, command: RobotCommand) -> None:
-        self._robot.send(command)
-
-    @property
-    def done(self) -> bool:
-        return self._robot.done
-
-    def summary(self) -> dict[str, Any]:
-        return self._robot.summary()

@@ -11,10 +11,10 @@ Python API's entry points (``fp2.load_policy_stack``, ``fp2.roll_out``)::
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,9 +23,17 @@ from fp2.evaluation.run_layout import RunLayout, load_run
 if TYPE_CHECKING:
     from fp2.evaluation.frames import FrameRecorder
     from fp2.runtime import EpisodeLog, PolicyStack
+    from fp2_plugins.mujoco.regulated_robot import RegulatedStep
 
-METHOD_MODES: dict[str, str] = {"foundation": "foundation_only", "fp2": "fp2", "regen": "regen"}
+METHOD_MODES: dict[str, str] = {
+    "foundation": "foundation_only",
+    "fp2": "fp2",
+    "regen": "regen",
+    "regulator": "foundation_only",  # the RFM alone in the runtime; the sim regulator sets (Σ, S, Ŵ)
+}
 """Evaluation method → :class:`fp2.runtime.RuntimeConfig` mode."""
+WITHOUT_FP2 = ("foundation", "regulator")
+"""Methods that run the RFM without ψ and π_F."""
 
 
 def _layout(run: RunLayout | str | os.PathLike[str]) -> RunLayout:
@@ -75,10 +83,14 @@ def roll_out(
     variant: str | None = None,
     latency_s: float | None = None,
     frames: FrameRecorder | None = None,
+    corrections: Callable[[RegulatedStep], None] | None = None,
 ) -> EpisodeLog:
     """One full-length episode of sim ``task`` (world seed ``seed``, ``k=v`` task ``overrides``, held-out
     ``variant``) under ``stack`` in deterministic sim time; ``method`` is a key of :data:`METHOD_MODES`.
-    ``frames`` (optional) keeps camera images at its own rate for viewing the episode afterwards."""
+    ``frames`` (optional) keeps camera images at its own rate for viewing the episode afterwards.
+    ``method="regulator"``: the task's feedback-only regulator sends (Σ, S, Ŵ) in place of π_F (the
+    runtime bound, :mod:`fp2_plugins.mujoco.regulated_robot`); ``corrections`` (optional) receives every
+    step with the regulator's answer for the state reached, whatever ``method`` sends."""
     from fp2.robots.sim import TaskEnvRobot
     from fp2.runtime import RuntimeConfig, run_episode
     from fp2_plugins.mujoco.tasks import make_task_env
@@ -95,7 +107,11 @@ def roll_out(
         rfm_latency_s=latency_s,
         history_steps=history,
     )
-    robot = TaskEnvRobot(env)
+    robot: Any = TaskEnvRobot(env)
+    if method == "regulator" or corrections is not None:
+        from fp2_plugins.mujoco.regulated_robot import RegulatedRobot
+
+        robot = RegulatedRobot(robot, execute=method == "regulator", on_step=corrections)
     try:
         return run_episode(
             robot if frames is None else frames.wrap(robot),

@@ -23,7 +23,7 @@ import numpy as np
 from fp2.collected_warnings import collect_warnings, merge
 from fp2.evaluation.frames import VIEW_EVERY_STEPS, FrameRecorder
 from fp2.evaluation.records import TrialResult
-from fp2.evaluation.rollout import demo_forces, load_policy_stack, roll_out
+from fp2.evaluation.rollout import WITHOUT_FP2, demo_forces, load_policy_stack, roll_out
 from fp2.evaluation.run_layout import RUN_FILE, RunLayout, load_run
 from fp2.evaluation.view_record import ViewRecord
 from fp2.training.force_policy_stage import STAGE3_FILE
@@ -38,7 +38,8 @@ MAX_SAFETY_RECORDS = 100  # per trial and kind of record: a chattering fault mus
 class EvalSpec:
     task: str
     run: RunLayout  # the run's artefacts (:func:`~fp2.evaluation.run_layout.load_run`; a path is loaded)
-    method: str  # "foundation" (S = 0, impedance only) | "fp2" | "regen"
+    # "foundation" (S = 0, impedance only) | "fp2" | "regen" | "regulator" (sim regulator as π_F: the bound)
+    method: str
     policy_variant: str | None = None  # None: "fp2", else the run's only π_F
     variant: str | None = None  # held-out task variant (novel objects)
     overrides: tuple[str, ...] = ()
@@ -60,7 +61,7 @@ def check_run(spec: EvalSpec) -> None:
     run = spec.run
     adapted_fp = adapted_fingerprint(run.adapted)
     run.demos_for(spec.task)
-    if spec.method == "foundation":
+    if spec.method in WITHOUT_FP2:
         return
     compressor = Path(run.require_compressor()) / "compressor"
     recorded = read_header(compressor).get("meta", {}).get("adapted_fingerprint")
@@ -92,7 +93,7 @@ def _load_stack(spec: EvalSpec) -> Any:
     return load_policy_stack(
         spec.run,
         task=spec.task,
-        with_fp2=spec.method != "foundation",
+        with_fp2=spec.method not in WITHOUT_FP2,
         policy_variant=spec.policy_variant,
     )
 
@@ -257,7 +258,7 @@ def evaluate(
         require_rerun()  # before any trial runs
         view_trials = tuple(view_trials) or (0,)
     check_run(spec)
-    if spec.method != "foundation":  # name the π_F variant that runs (None picks fp2 or the only one)
+    if spec.method not in WITHOUT_FP2:  # name the π_F variant that runs (None picks fp2 or the only one)
         spec = replace(spec, policy_variant=spec.run.force_policy(spec.policy_variant)[0])
     views: dict[int, ViewRecord] = {}
     with collect_warnings(skip=(SAFETY_LOGGER,)) as warns:

@@ -53,19 +53,39 @@ def labels_dir(root: str | os.PathLike[str]) -> Path:
     return Path(root) / LABELS_DIR
 
 
+LABEL_SOURCES = ("recovered", "expert")
+
+
 def recover_dataset_labels(
-    root: str | os.PathLike[str], config: LabelConfig | str | None = None, *, lead: bool = True
+    root: str | os.PathLike[str],
+    config: LabelConfig | str | None = None,
+    *,
+    lead: bool = True,
+    source: str = "recovered",
 ) -> tuple[dict[str, np.ndarray], dict]:
     """Labels of every episode of the dataset at ``root``: ``(columns, header)``.
+
+    ``source="recovered"``: recovered from the measured wrench and motion (any dataset).
+    ``source="expert"``: a sim dataset's own ``expert.*`` commands (:mod:`fp2.labels.expert`) — e.g. an
+    on-policy correction set whose ``expert.*`` are the task regulator's answers (``fp2 corrections``).
 
     ``columns``: name → ``(N, …)`` arrays in the dataset's episode order (rows of one episode in frame
     order; ``episode_index`` and ``frame_index`` among them); ``header``: how they were made (the
     ``labels.json`` written by :func:`label_dataset`).
     """
+    from fp2.labels.expert import EXPERT_KEYS, expert_labels
+
+    if source not in LABEL_SOURCES:
+        raise LabelError(f"label source {source!r}: expected one of {LABEL_SOURCES}")
     cfg = label_config_for(config) if isinstance(config, str) else (config or LabelConfig())
     ds = open_dataset(root)
     has_twist = TWIST_KEY in ds.meta.features
     keys = (STATE_KEY, WRENCH_KEY, *((TWIST_KEY,) if has_twist else ()))
+    if source == "expert":
+        missing = [k for k in EXPERT_KEYS if k not in ds.meta.features]
+        if missing:
+            raise LabelError(f"dataset {root}: no {missing} features; expert labels need a sim dataset")
+        keys += EXPERT_KEYS
     if STATE_KEY not in ds.meta.features:
         raise LabelError(f"dataset {root}: no {STATE_KEY!r} feature (the TCP pose + gripper) to label from")
     if WRENCH_KEY not in ds.meta.features:
@@ -75,7 +95,7 @@ def recover_dataset_labels(
     columns: dict[str, list[np.ndarray]] = {k: [] for k in (*_FIELDS_6, "contact", "mode", "confidence")}
     columns["episode_index"], columns["frame_index"] = [], []
     for ep in episodes:
-        rec = recover_episode(ep, cfg, lead=lead)
+        rec = expert_labels(ep, cfg, lead=lead) if source == "expert" else recover_episode(ep, cfg, lead=lead)
         for key in (*_FIELDS_6, "confidence"):
             columns[key].append(np.asarray(getattr(rec, key), dtype=np.float32))
         columns["contact"].append(rec.contact.astype(np.uint8))
@@ -89,6 +109,7 @@ def recover_dataset_labels(
         "fp2_version": __version__,
         "config": config_to_dict(cfg),
         "lead": lead,
+        "source": source,
         "twist_source": TWIST_KEY if has_twist else "finite differences of observation.state",
         "fps": float(ds.fps),
         "episodes": {str(ep.episode_index): ep.length for ep in episodes},
@@ -97,7 +118,11 @@ def recover_dataset_labels(
 
 
 def label_dataset(
-    root: str | os.PathLike[str], config: LabelConfig | str | None = None, *, lead: bool = True
+    root: str | os.PathLike[str],
+    config: LabelConfig | str | None = None,
+    *,
+    lead: bool = True,
+    source: str = "recovered",
 ) -> Path:
     """Recover labels for every episode of the dataset at ``root`` and write them beside it.
 
@@ -106,10 +131,11 @@ def label_dataset(
             (``observation.twist`` is used when present, else the pose is differentiated).
         config: a :class:`LabelConfig`, a task name of ``TASK_LABEL_CONFIGS``, or None (defaults).
         lead: store lead-the-switch targets (the pre-lead labels are always stored too).
+        source: ``"recovered"`` or ``"expert"`` (see :func:`recover_dataset_labels`).
 
     Returns the labels directory ``<root>/fp2_labels``.
     """
-    tensors, header = recover_dataset_labels(root, config, lead=lead)
+    tensors, header = recover_dataset_labels(root, config, lead=lead, source=source)
     target = labels_dir(root)
     with atomic_directory(target) as tmp:
         save_file(tensors, str(tmp / LABELS_FILE), metadata={"type": LABELS_TYPE, "fp2_version": __version__})

@@ -34,12 +34,12 @@ from fp2.force_policy import (
     save_force_policy,
 )
 from fp2.force_policy.config import FORCE_POLICY_VARIANTS
+from fp2.labels.dataset import LABEL_SOURCES
 from fp2.training.data import LoadedDataset, load_dataset, split_episodes
 from fp2.training.loop import TrainConfig, clear_resume, train
 from fp2.training.token_cache import TokenCache
 from fp2.training.train_config import FORCE_POLICY_TRAIN
 
-LABEL_SOURCES = ("recovered", "expert")
 STAGE3_FILE = "fp2_stage3.json"  # π_F's provenance: variant, its ψ and fingerprints (read by fp2 eval)
 
 

@@ -15,6 +15,42 @@ from fp2_plugins.mujoco.rollouts import StepRecord, expert_label_features, run_e
 from fp2_plugins.mujoco.task_env import CAMERAS
 
 
+def dataset_frame(
+    observation: dict[str, Any],
+    twist_tcp: np.ndarray,
+    command: np.ndarray,
+    gripper: float,
+    phase: int,
+    instruction: str,
+) -> dict[str, Any]:
+    """One dataset frame of a sim step: the env ``observation`` before it (pixels, agent_pos, wrench), the
+    measured TCP twist (6,) in the TCP frame, the (26,) ``command`` of the step — its reference pose and
+    ``gripper`` become ``action``, its (Σ, S, Ŵ) the ``expert.*`` features — and the regulator's phase."""
+    frame: dict[str, Any] = {f"observation.images.{cam}": observation["pixels"][cam] for cam in CAMERAS}
+    frame.update(
+        {
+            "observation.state": observation["agent_pos"],
+            "observation.wrench": observation["wrench"],
+            "observation.twist": twist_tcp,
+            "action": np.concatenate([command[:7], [gripper]]).astype(np.float32),
+            "task": instruction,
+            **expert_label_features(command, phase),
+        }
+    )
+    return frame
+
+
+def sim_dataset_features(env: Any, task: str, image_size: int) -> dict[str, dict[str, Any]]:
+    """The features of a dataset recorded in ``env`` (:func:`fp2.datasets.demo_features` + the env's wrench
+    sensor description)."""
+    features = demo_features(CAMERAS, (image_size, image_size), task=task)
+    features["observation.wrench"]["info"] = {
+        **features["observation.wrench"]["info"],
+        **env.wrench_feature_info(),
+    }
+    return features
+
+
 def record_demos(
     task: str,
     episodes: int,
@@ -43,11 +79,7 @@ def record_demos(
         raise ValueError(f"--episodes: expected >= 1, got {episodes}")
     instruction = get_plugin_manager().task(task).instruction
     env = make_task_env(task, overrides, variant, render_images=True, image_size=image_size)
-    features = demo_features(CAMERAS, (image_size, image_size), task=task)
-    features["observation.wrench"]["info"] = {
-        **features["observation.wrench"]["info"],
-        **env.wrench_feature_info(),
-    }
+    features = sim_dataset_features(env, task, image_size)
     saved, attempts, seeds, failed = 0, 0, [], []
     try:
         with DemoWriter(
@@ -55,19 +87,11 @@ def record_demos(
         ) as writer:
 
             def add(rec: StepRecord) -> None:
-                obs = rec.observation
-                frame = {f"observation.images.{cam}": obs["pixels"][cam] for cam in CAMERAS}
-                frame.update(
-                    {
-                        "observation.state": obs["agent_pos"],
-                        "observation.wrench": obs["wrench"],
-                        "observation.twist": rec.twist_tcp,
-                        "action": np.concatenate([rec.command[:7], [rec.gripper]]),
-                        "task": instruction,
-                        **expert_label_features(rec.command, rec.phase),
-                    }
+                writer.add_frame(
+                    dataset_frame(
+                        rec.observation, rec.twist_tcp, rec.command, rec.gripper, rec.phase, instruction
+                    )
                 )
-                writer.add_frame(frame)
 
             while saved < episodes and attempts < max_attempts_factor * episodes:
                 s = seed + attempts
