@@ -103,14 +103,19 @@ def test_corrections_record_regulator_labels_that_stages_2_and_3_train_on(
     out = tmp_path / "corr"
     result = CliRunner().invoke(
         APP,
-        ["corrections", "--task", "insert_peg", "--run", str(tiny_peg_run), "--episodes", "1",
+        ["corrections", "--task", "insert_peg", "--run", str(tiny_peg_run), "--episodes", "2",
          "--image-size", "16", "--set", SHORT, "--out", str(out)],
     )  # fmt: skip
     assert result.exit_code == 0, result.output
     info = _last_json(result.output)
-    assert info["kind"] == "corrections" and info["seeds"] == [50_000] and info["policy_variant"] == "fp2"
-    episode = load_episode_arrays(out, keys=(*EXPERT_KEYS, "observation.wrench"))[0]
-    assert len(episode["observation.wrench"]) == 40
+    assert (
+        info["kind"] == "corrections"
+        and info["seeds"] == [50_000, 50_001]
+        and info["policy_variant"] == "fp2"
+    )
+    episodes = load_episode_arrays(out, keys=(*EXPERT_KEYS, "observation.wrench"))
+    assert [len(e["observation.wrench"]) for e in episodes] == [40, 40]  # two worker processes, seed order
+    episode = episodes[0]
     labels = load_labels(out)
     header = json.loads((out / "fp2_labels" / "labels.json").read_text())
     assert header["source"] == "expert" and header["lead"] is False
@@ -127,10 +132,10 @@ def test_corrections_record_regulator_labels_that_stages_2_and_3_train_on(
         tmp_path / "s2",
         [demos, out],
         tmp_path / "s3",
-        config=ForcePolicyStageConfig(history_steps=10, train=few, held_out_fraction=0.34),
+        config=ForcePolicyStageConfig(history_steps=10, train=few, held_out_fraction=0.25),
         show_progress=False,
     )
     demo_frames = sum(
         len(e["observation.wrench"]) for e in load_episode_arrays(demos, keys=("observation.wrench",))
     )
-    assert report["train_samples"] + report["held_out_samples"] == demo_frames + 40  # 3 episodes, 1 held out
+    assert report["train_samples"] + report["held_out_samples"] == demo_frames + 80  # 4 episodes, 1 held out

@@ -113,6 +113,7 @@ def register(app: typer.Typer) -> None:
         variant: str | None = typer.Option(None, "--variant", help="Held-out novel-object variant."),
         image_size: int = typer.Option(64, "--image-size", min=8, help="Camera resolution (square)."),
         overrides: list[str] = typer.Option([], "--set", help=SET_HELP),
+        workers: int = typer.Option(2, "--workers", min=1, help="Parallel episode processes."),
         overwrite: bool = OVERWRITE,
     ) -> None:
         """Sim only (DAgger): record a trained FP2 stack's own episodes, each step labelled with the task's
@@ -136,6 +137,7 @@ def register(app: typer.Typer) -> None:
                 image_size=image_size,
                 overrides=overrides,
                 variant=variant,
+                workers=workers,
                 progress=lambda i: bar.update(job, completed=i + 1),
                 overwrite=True,  # command_output checked --out; the writer swaps the dataset into it
             )

@@ -20,8 +20,11 @@ unchanged. Sim only: a real robot's equivalent is an operator's interventions.
 from __future__ import annotations
 
 import json
+import multiprocessing as mp
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import ExitStack
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -44,61 +47,48 @@ def record_corrections(
     image_size: int = 64,
     overrides: Sequence[str] = (),
     variant: str | None = None,
+    workers: int = 2,
     progress: Callable[[int], None] | None = None,
     overwrite: bool = False,
 ) -> dict[str, Any]:
     """Roll out ``run``'s FP2 stack (a :class:`~fp2.evaluation.run_layout.RunLayout` or run directory) for
-    ``episodes`` worlds (seeds ``seed`` …) of ``task`` and write them, regulator-labelled, to ``out``."""
-    from fp2.evaluation.rollout import load_policy_stack, roll_out
+    ``episodes`` worlds (seeds ``seed`` …) of ``task`` in ``workers`` processes and write them,
+    regulator-labelled, to ``out`` (episode order = seed order)."""
+    from fp2.evaluation.run_layout import RunLayout, load_run
     from fp2.labels import label_config_for, label_dataset
-    from fp2.plugins import get_plugin_manager
-    from fp2_plugins.mujoco.demos import dataset_frame, sim_dataset_features
-    from fp2_plugins.mujoco.regulated_robot import RegulatedStep
-    from fp2_plugins.mujoco.rollouts import twist_in_tcp_frame
+    from fp2_plugins.mujoco.demos import sim_dataset_features
     from fp2_plugins.mujoco.tasks import make_task_env
 
     if episodes < 1:
         raise ValueError(f"--episodes: expected >= 1, got {episodes}")
-    instruction = get_plugin_manager().task(task).instruction
+    layout = run if isinstance(run, RunLayout) else load_run(run)
     label_config = label_config_for(task)
     probe = make_task_env(task, tuple(overrides), variant, render_images=False)
     try:
         features = sim_dataset_features(probe, task, image_size)
     finally:
         probe.close()
-    stack = load_policy_stack(run, task=task, policy_variant=policy_variant)
+    job = _Job(layout, task, policy_variant, image_size, tuple(overrides), variant)
+    seeds = [seed + i for i in range(episodes)]
     rows: list[dict[str, Any]] = []
-    with DemoWriter(
-        out, features=features, fps=50, robot_type="fp2_sim_panda", overwrite=overwrite
-    ) as writer:
-
-        def add(step: RegulatedStep) -> None:
-            obs, c = step.observation, step.command
-            command = step.regulation.pack(np.asarray(c.pose_ref), gripper=float(c.gripper))
-            twist = twist_in_tcp_frame(step.tcp_twist_base, np.asarray(obs["agent_pos"])[3:7])
-            writer.add_frame(dataset_frame(obs, twist, command, float(c.gripper), step.phase, instruction))
-
-        for i in range(episodes):
-            log = roll_out(
-                task,
-                stack,
-                seed=seed + i,
-                image_size=image_size,
-                overrides=overrides,
-                variant=variant,
-                corrections=add,
+    with ExitStack() as stack:
+        writer = stack.enter_context(
+            DemoWriter(out, features=features, fps=50, robot_type="fp2_sim_panda", overwrite=overwrite)
+        )
+        if workers <= 1 or episodes == 1:
+            _init_worker(job)
+            done: Iterator[tuple[dict[str, Any], list[dict[str, Any]]]] = map(_record_episode, seeds)
+        else:
+            ctx = mp.get_context("spawn")  # fork after torch/MuJoCo init is unsafe
+            pool = stack.enter_context(
+                ctx.Pool(min(workers, episodes), initializer=_init_worker, initargs=(job,))
             )
+            done = pool.imap(_record_episode, seeds)  # in seed order, computed ahead in parallel
+        for i, (row, frames) in enumerate(done):
+            for frame in frames:
+                writer.add_frame(frame)
             writer.save_episode()
-            robot = log.meta.get("robot", {})
-            rows.append(
-                {
-                    "seed": seed + i,
-                    "success": bool(robot.get("success", False)),
-                    "score": float(robot.get("score", 0.0)),
-                    "failure_category": robot.get("failure_category"),
-                    "steps": len(log),
-                }
-            )
+            rows.append(row)
             if progress is not None:
                 progress(i)
     labels = label_dataset(out, label_config, lead=False, source="expert")
@@ -108,9 +98,9 @@ def record_corrections(
         "variant": variant,
         "overrides": list(overrides),
         "episodes": episodes,
-        "seeds": [r["seed"] for r in rows],
-        "policy_variant": stack.force_policy.config.variant if stack.force_policy is not None else None,
-        "run": _run_paths(run),
+        "seeds": seeds,
+        "policy_variant": layout.force_policy(policy_variant)[0],
+        "run": _run_paths(layout),
         "success_rate": float(np.mean([r["success"] for r in rows])),
         "mean_score": float(np.mean([r["score"] for r in rows])),
         "episodes_detail": rows,
@@ -119,6 +109,63 @@ def record_corrections(
     }
     (Path(out) / "meta" / FP2_META_FILE).write_text(json.dumps(result, indent=2) + "\n")
     return result
+
+
+@dataclass(frozen=True)
+class _Job:
+    run: Any  # RunLayout
+    task: str
+    policy_variant: str | None
+    image_size: int
+    overrides: tuple[str, ...]
+    variant: str | None
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(job: _Job) -> None:
+    import torch
+
+    from fp2.evaluation.rollout import load_policy_stack
+    from fp2.plugins import get_plugin_manager
+
+    torch.set_num_threads(1)
+    _WORKER["job"] = job
+    _WORKER["instruction"] = get_plugin_manager().task(job.task).instruction
+    _WORKER["stack"] = load_policy_stack(job.run, task=job.task, policy_variant=job.policy_variant)
+
+
+def _record_episode(seed: int) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """One episode of the worker's stack: its outcome row and its dataset frames."""
+    from fp2.evaluation.rollout import roll_out
+    from fp2_plugins.mujoco.demos import dataset_frame
+    from fp2_plugins.mujoco.regulated_robot import RegulatedStep
+    from fp2_plugins.mujoco.rollouts import twist_in_tcp_frame
+
+    job: _Job = _WORKER["job"]
+    frames: list[dict[str, Any]] = []
+
+    def add(step: RegulatedStep) -> None:
+        obs, c = step.observation, step.command
+        command = step.regulation.pack(np.asarray(c.pose_ref), gripper=float(c.gripper))
+        twist = twist_in_tcp_frame(step.tcp_twist_base, np.asarray(obs["agent_pos"])[3:7])
+        frame = dataset_frame(obs, twist, command, float(c.gripper), step.phase, _WORKER["instruction"])
+        frames.append(
+            {k: np.array(v, copy=True) if isinstance(v, np.ndarray) else v for k, v in frame.items()}
+        )
+
+    log = roll_out(job.task, _WORKER["stack"], seed=seed, image_size=job.image_size, overrides=job.overrides,
+                   variant=job.variant, corrections=add)  # fmt: skip
+    robot = log.meta.get("robot", {})
+    row = {
+        "seed": seed,
+        "success": bool(robot.get("success", False)),
+        "score": float(robot.get("score", 0.0)),
+        "failure_category": robot.get("failure_category"),
+        "steps": len(log),
+    }
+    return row, frames
 
 
 def _run_paths(run: Any) -> list[str]:
