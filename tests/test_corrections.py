@@ -139,3 +139,37 @@ def test_corrections_record_regulator_labels_that_stages_2_and_3_train_on(
         len(e["observation.wrench"]) for e in load_episode_arrays(demos, keys=("observation.wrench",))
     )
     assert report["train_samples"] + report["held_out_samples"] == demo_frames + 80  # 4 episodes, 1 held out
+
+
+def test_pipeline_runs_a_correction_round_and_scores_the_bound(tmp_path: Path) -> None:
+    from fp2.evaluation.pipeline import PipelineConfig, run_pipeline
+
+    cfg = PipelineConfig(
+        "insert_peg",
+        backend="oracle",
+        demo_episodes=2,
+        image_size=16,
+        compressor_steps=2,
+        policy_steps=2,
+        eval_trials=1,
+        workers=1,
+        correction_episodes=1,
+        evaluate_demos_only=False,  # one eval fewer: the round-0 π_F is scored as "fp2" is
+    )
+    out = tmp_path / "run"
+    report = run_pipeline(cfg, out, log=lambda message: None)
+    assert {"foundation", "fp2", "regulation_bound"} <= set(report) and "fp2_demos_only" not in report
+    assert report["corrections"] == [{"round": 1, "episodes": 1, "success_rate": report["corrections"][0][
+        "success_rate"], "seeds": [50_000, 50_000]}]  # fmt: skip
+    run = json.loads((out / "run.json").read_text())
+    assert run["compressor"] == "s2_compressor_r1" and run["force_policies"] == {
+        "fp2": "s3_force_policy_r1/fp2"
+    }
+    stage3 = json.loads((out / "s3_force_policy_r1" / "fp2" / "report.json").read_text())
+    assert [Path(p).name for p in stage3["datasets"]] == ["insert_peg", "round1"]
+    assert sorted(p.name for p in (out / "eval").iterdir()) == [
+        "foundation",
+        "fp2",
+        "fp2_demos_only",
+        "regulator",
+    ]

@@ -96,25 +96,37 @@ def register(app: typer.Typer) -> None:
             None, "--trials", min=1, help="Eval trials per method.", show_default="25; 10 with --quick"
         ),
         workers: int = typer.Option(2, "--workers", min=1, help="Parallel eval trial processes."),
+        overrides: list[str] = typer.Option(
+            [],
+            "--set",
+            help="PipelineConfig override key=value (repeatable), e.g. --set correction_rounds=0 "
+            "(π_F from the demos alone), --set demo_episodes=60.",
+        ),
         as_json: bool = typer.Option(
             False,
             "--json",
-            help="Print one JSON line {task, trials, foundation, fp2, contact_phase_rate, force_plot,"
-            " warnings} (default: the whole report).",
+            help="Print one JSON line {task, trials, foundation, fp2[, fp2_demos_only], regulation_bound,"
+            " corrections, contact_phase_rate, force_plot, warnings} (default: the whole report).",
         ),
         overwrite: bool = OVERWRITE,
     ) -> None:
-        """Demos → pretrain (toy) → adapt → ψ → π_F → eval foundation alone vs FP2 → report."""
+        """Demos → pretrain (toy) → adapt → ψ → π_F → corrections (sim DAgger) → eval → report: the
+        foundation policy alone vs FP2, and the regulation bound through the runtime."""
         from dataclasses import replace
+
+        from fp2.config import apply_overrides
 
         with command_output(out, "fp2 pipeline", overwrite=overwrite):
             from fp2.evaluation.pipeline import PipelineConfig, run_pipeline
 
             kw = {"backend": backend, "workers": workers} | ({"eval_trials": trials} if trials else {})
             cfg = PipelineConfig.quick(task, **kw) if quick else replace(PipelineConfig(task), **kw)
+            cfg = apply_overrides(cfg, overrides)
             report = run_pipeline(cfg, out, log=lambda m: typer.echo(m, err=True))
-        keys = ("task", "trials", "foundation", "fp2", "contact_phase_rate", "force_plot", "warnings")
-        typer.echo(json.dumps({k: report[k] for k in keys}) if as_json else json.dumps(report, indent=2))
+        keys = ("task", "trials", "foundation", "fp2", "fp2_demos_only", "regulation_bound", "corrections",
+                "contact_phase_rate", "force_plot", "warnings")  # fmt: skip
+        short = {k: report[k] for k in keys if k in report}
+        typer.echo(json.dumps(short) if as_json else json.dumps(report, indent=2))
 
 
 def _trial_list(text: str) -> tuple[int, ...]:
