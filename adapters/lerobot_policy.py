@@ -1,5 +1,5 @@
-"""The base of the lerobot-policy backends (GR00T, LingBot-VA, FastWAM): lerobot's checkpoint layout and
-FP2's action normalisation, written once.
+"""The base of the lerobot-policy backends (GR00T, LingBot-VA, FastWAM): lerobot's checkpoint layout, FP2's
+action normalisation, ``create`` and the backbone-pass counter, written once.
 
 A checkpoint directory is what lerobot's ``save_pretrained`` writes — ``config.json`` (the policy config,
 ``type`` = the policy name) + ``model.safetensors`` (the policy's weights) — plus ``fp2/``: an
@@ -15,6 +15,8 @@ import os
 from pathlib import Path
 from typing import Any, ClassVar
 
+from torch import nn
+
 from fp2.backend import RFMBackend
 from fp2.checkpoint import CheckpointError, atomic_directory, read_checkpoint, write_checkpoint
 from fp2.config import ConfigError, config_from_dict, config_to_dict
@@ -26,9 +28,10 @@ FP2_DIR = "fp2"
 class LerobotPolicyBackend(CodecNormalization, RFMBackend):
     """A lerobot policy as an FP2 backend; ``module`` is the policy (or its peft wrapper).
 
-    A subclass sets ``checkpoint_type`` (of ``fp2/``), ``policy_type`` (lerobot's ``config.json`` type) and
-    ``config_class`` (its backend config dataclass), stores ``config``, ``codec`` and ``checkpoint_path``, and
-    may extend :meth:`_fp2_config`, :meth:`_fp2_meta` and :meth:`_save_extras`.
+    A subclass sets ``policy_type`` (lerobot's ``config.json`` type; it is also the backend's ``name`` and
+    gives ``checkpoint_type`` ``fp2.<policy_type>`` of ``fp2/``) and ``config_class`` (its backend config
+    dataclass), implements :meth:`build_tiny`, :meth:`load` and :meth:`_counted_module` (may extend
+    :meth:`_count`), and may extend :meth:`_fp2_config`, :meth:`_fp2_meta` and :meth:`_save_extras`.
     """
 
     checkpoint_type: ClassVar[str]
@@ -36,6 +39,63 @@ class LerobotPolicyBackend(CodecNormalization, RFMBackend):
     config_class: ClassVar[type]
     config: Any
     codec: TcpDeltaCodec
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "policy_type" in cls.__dict__:
+            cls.name = cls.policy_type
+            cls.checkpoint_type = f"fp2.{cls.policy_type}"
+
+    def __init__(self, config: Any, policy: nn.Module, *, checkpoint_path: str | None = None) -> None:
+        self.config = config
+        self.checkpoint_path = checkpoint_path
+        self._module: nn.Module = policy
+        self._forward_passes = 0
+        self._hooked: int | None = None
+        self._hook_counter()
+        self.codec = TcpDeltaCodec(self.chunk_length)
+
+    # --- construction ----------------------------------------------------------------------------
+    load_takes_overrides = True  # create(checkpoint=..., **overrides) passes them to load
+
+    @classmethod
+    def build_random(cls, *, tiny: bool, **overrides: Any) -> LerobotPolicyBackend:
+        """Only ``tiny=True`` (full-size weights cannot be built offline): :meth:`build_tiny`."""
+        if not tiny:
+            raise ConfigError(
+                f"{cls.__name__}.create: give a local checkpoint directory (saved by this backend or by "
+                "lerobot) or tiny=True; full-size weights cannot be built offline"
+            )
+        return cls.build_tiny(**overrides)
+
+    @classmethod
+    def build_tiny(cls, **overrides: Any) -> LerobotPolicyBackend:
+        """A tiny random policy (torch's RNG is seeded by :meth:`create`); ``overrides`` set config fields."""
+        raise NotImplementedError(f"{cls.__name__}.build_tiny")
+
+    # --- counting backbone passes ----------------------------------------------------------------
+    def _counted_module(self) -> nn.Module:
+        """The submodule whose forward is the pass :attr:`num_forward_calls` counts."""
+        raise NotImplementedError(f"{type(self).__name__}._counted_module")
+
+    def _count(self, kwargs: dict[str, Any]) -> None:
+        """Before each forward of :meth:`_counted_module` (its keyword arguments): count it."""
+        self._forward_passes += 1
+
+    def _module_changed(self) -> None:
+        self._hook_counter()
+
+    def _hook_counter(self) -> None:
+        target = self._counted_module()
+        if self._hooked == id(target):  # the same submodule inside a new peft wrapper: hooked already
+            return
+        target.register_forward_pre_hook(lambda _m, _args, kwargs: self._count(kwargs), with_kwargs=True)
+        self._hooked = id(target)
+
+    @property
+    def num_forward_calls(self) -> int:  # type: ignore[override]
+        """Backbone passes so far (see :meth:`_counted_module`)."""
+        return self._forward_passes
 
     @property
     def policy(self) -> Any:
@@ -92,12 +152,15 @@ class LerobotPolicyBackend(CodecNormalization, RFMBackend):
             raise CheckpointError(f"{what}: invalid fp2 config ({e})") from e
         return config, ckpt.config, ckpt.state_dict
 
-    def set_codec_stats(self, stats: dict[str, Any] | None, directory: Path) -> None:
-        """Codec statistics read by :meth:`read_fp2` (None: unfitted, :attr:`needs_normalization`)."""
+    def loaded(self, stats: dict[str, Any] | None, directory: Path) -> LerobotPolicyBackend:
+        """Finish :meth:`load`: the codec statistics :meth:`read_fp2` read (None: unfitted,
+        :attr:`needs_normalization`), eval mode."""
         if stats is None:
             self.fitted_stats = False
-            return
-        try:
-            self.codec.set_stats(**stats)
-        except ValueError as e:
-            raise CheckpointError(f"{self.policy_type} checkpoint {directory}: {e}") from e
+        else:
+            try:
+                self.codec.set_stats(**stats)
+            except ValueError as e:
+                raise CheckpointError(f"{self.policy_type} checkpoint {directory}: {e}") from e
+        self.eval()
+        return self

@@ -16,15 +16,37 @@ from __future__ import annotations
 import abc
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Iterable, Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
 import torch
 
+from fp2.config import ConfigError
 from fp2.errors import FP2Error
 
 Batch = Mapping[str, Any]
+
+
+@contextmanager
+def seeded(seed: int | None, device: torch.device) -> Iterator[None]:
+    """Run with torch's generator(s) for ``device`` seeded and restored afterwards (building a random model,
+    seeded inference noise); a no-op for ``None``."""
+    if seed is None:
+        yield
+        return
+    with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
+        torch.manual_seed(seed)  # seeds the CPU and every CUDA generator
+        yield
+
+
+def check_checkpoint_args(owner: str, checkpoint: object, *, tiny: bool, fixed: Iterable[str] = ()) -> None:
+    """For a backend's ``create(checkpoint=...)``: the checkpoint fixes the config, so ``tiny`` (and the
+    config ``fixed`` overrides, where ``load`` takes none) are a :class:`ConfigError` naming what to drop."""
+    drop = (["tiny=True"] if tiny else []) + sorted(fixed)
+    if drop:
+        raise ConfigError(f"{owner}.create: checkpoint {checkpoint} fixes the config; drop {', '.join(drop)}")
 
 
 class BackendCapabilityError(FP2Error, NotImplementedError):
@@ -178,6 +200,35 @@ class RFMBackend(abc.ABC):
 
         persist_lora(cls)
 
+    load_takes_overrides: bool = False
+    """Whether :meth:`load` takes config overrides (e.g. runtime fields) that ``create(checkpoint=...)``
+    passes on; False: a checkpoint fixes the whole config and overrides with it are an error."""
+
+    # --- construction --------------------------------------------------------------------------
+    @classmethod
+    def create(
+        cls,
+        checkpoint: str | os.PathLike[str] | None = None,
+        tiny: bool = False,
+        seed: int = 0,
+        **overrides: Any,
+    ) -> RFMBackend:
+        """What a plugin's factory calls: :meth:`load` ``checkpoint`` (a local directory), else a random model
+        from :meth:`build_random` (``tiny``: a small one for tests and ``--tiny``) with torch's RNG seeded
+        from ``seed``. ``overrides`` are config fields."""
+        if checkpoint is not None:
+            fixed = () if cls.load_takes_overrides else overrides
+            check_checkpoint_args(cls.__name__, checkpoint, tiny=tiny, fixed=fixed)
+            return cls.load(checkpoint, **overrides)
+        with seeded(seed, torch.device("cpu")):
+            return cls.build_random(tiny=tiny, **overrides)
+
+    @classmethod
+    def build_random(cls, *, tiny: bool, **overrides: Any) -> RFMBackend:
+        """A random model (torch's RNG is seeded by :meth:`create`); a backend built by :meth:`create`
+        without a checkpoint implements it."""
+        raise NotImplementedError(f"{cls.__name__}.build_random: this backend loads only from a checkpoint")
+
     # --- what the model is -------------------------------------------------------------------
     @property
     @abc.abstractmethod
@@ -273,6 +324,41 @@ class RFMBackend(abc.ABC):
         return False
 
     # --- running it --------------------------------------------------------------------------
+    @contextmanager
+    def inference(self) -> Iterator[None]:
+        """For one :meth:`infer`: eval mode (no dropout) and ``torch.inference_mode``; the module's mode is
+        restored afterwards. Clone what leaves it (stages 2-3 train on cached tokens, and inference tensors
+        cannot be saved for backward)."""
+        was_training = self._module.training
+        self._module.eval()
+        try:
+            with torch.inference_mode():
+                yield
+        finally:
+            self._module.train(was_training)
+
+    def output(
+        self,
+        actions: torch.Tensor,
+        tokens: torch.Tensor,
+        token_mask: torch.Tensor | None = None,
+        action_latent: torch.Tensor | None = None,
+        *,
+        action_start_s: float | None = None,
+    ) -> RFMOutput:
+        """This backend's :class:`RFMOutput` (its period and name); ``token_mask`` None: every token valid."""
+        if token_mask is None:
+            token_mask = torch.ones(tokens.shape[:2], dtype=torch.bool, device=tokens.device)
+        return RFMOutput(
+            actions=actions,
+            action_period_s=self.action_period_s,
+            tokens=tokens,
+            token_mask=token_mask,
+            _action_latent=action_latent,
+            backend=self.name,
+            action_start_s=action_start_s,
+        )
+
     @abc.abstractmethod
     def infer(self, batch: Batch) -> RFMOutput:
         """One inference call: chunk + tokens (+ latent) from one backbone pass. No gradients."""

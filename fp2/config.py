@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import operator
 import types
 import typing
 from collections.abc import Iterable, Mapping
@@ -126,6 +127,16 @@ def require_range(cfg: Any, **bounds: tuple[float | None, float | None]) -> None
                 else f"in {lo}, {high}" + ("]" if closed else ")")
             )
             raise ConfigError(f"{type(cfg).__name__}.{name}: expected {want}, got {value!r}")
+
+
+def require_multiple(cfg: Any, **divisors: str) -> None:
+    """Raise :class:`ConfigError` unless each named field of ``cfg`` is a multiple of the field (or dotted
+    path, e.g. ``"encoder.patch_size"``) named as its divisor: ``require_multiple(cfg, d_model="num_heads")``.
+    Configs call it in ``__post_init__``."""
+    for name, divisor in divisors.items():
+        value, by = getattr(cfg, name), operator.attrgetter(divisor)(cfg)
+        if by < 1 or value % by != 0:
+            raise ConfigError(f"{type(cfg).__name__}.{name}={value}: expected a multiple of {divisor}={by}")
 
 
 def parse_override_value(text: str) -> Any:

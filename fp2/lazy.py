@@ -4,6 +4,8 @@ Plugin packages are imported whenever ``fp2`` starts (their entry points are rea
 provide), so their ``__init__`` must not pull in torch or MuJoCo; the name is resolved on first use::
 
     __getattr__, __dir__ = lazy_exports(__name__, {"ToyBackend": "fp2_adapters.toy.backend"})
+
+and a plugin registers a factory that imports its module only when it is called (:func:`lazy_factory`).
 """
 
 from __future__ import annotations
@@ -29,3 +31,23 @@ def lazy_exports(
         return sorted(table)
 
     return __getattr__, __dir__
+
+
+def lazy_factory(target: str) -> Callable[..., Any]:
+    """A callable that imports ``target`` (``"module:attribute.path"``) when it is called and calls it with
+    the same arguments, so listing plugins imports no torch::
+
+        BackendSpec(name="toy", factory=lazy_factory("fp2_adapters.toy.backend:ToyBackend.create"), ...)
+    """
+    module, sep, path = target.partition(":")
+    if not sep or not module or not path:
+        raise ValueError(f"lazy_factory: expected 'module:attribute.path', got {target!r}")
+
+    def factory(*args: Any, **kwargs: Any) -> Any:
+        obj: Any = importlib.import_module(module)
+        for name in path.split("."):
+            obj = getattr(obj, name)
+        return obj(*args, **kwargs)
+
+    factory.__qualname__ = factory.__name__ = f"lazy_factory({target!r})"
+    return factory

@@ -15,7 +15,7 @@ from fp2.checkpoint import (
     read_checkpoint,
     write_checkpoint,
 )
-from fp2.config import ConfigError, apply_overrides, config_from_dict, config_to_dict
+from fp2.config import ConfigError, apply_overrides, config_from_dict, config_to_dict, require_multiple
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,22 @@ def test_an_override_that_fails_the_configs_own_check_is_a_config_error() -> Non
     prints it as one line (ConfigError) instead of an internal-error traceback."""
     with pytest.raises(ConfigError, match=r"override 'gain=-2': Checked.gain=-2.0: expected > 0"):
         apply_overrides(Checked(), iter(["gain=-2"]))
+
+
+@dataclass(frozen=True)
+class Shaped:
+    width: int = 64
+    heads: int = 4
+    inner: Inner = Inner(gain=8.0)
+
+
+def test_require_multiple_names_both_fields() -> None:
+    require_multiple(Shaped(), width="heads")
+    require_multiple(Shaped(width=24), width="inner.gain")  # a dotted path names a nested field
+    with pytest.raises(ConfigError, match=r"Shaped.width=30: expected a multiple of heads=4"):
+        require_multiple(Shaped(width=30), width="heads")
+    with pytest.raises(ConfigError, match=r"expected a multiple of heads=0"):  # not a ZeroDivisionError
+        require_multiple(Shaped(heads=0), width="heads")
 
 
 def test_unknown_config_key_is_an_error() -> None:

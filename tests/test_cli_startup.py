@@ -6,6 +6,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 HEAVY = ("torch", "mujoco", "lerobot", "numba", "rerun")
 
 PROBE = f"""
@@ -41,6 +43,15 @@ def test_plugin_factories_still_build() -> None:
     assert backend.infer(backend.make_fake_batch(1)).actions.shape[0] == 1
     arm = pm.robot("sim_panda").factory(tool="peg")
     arm.close()
+
+
+def test_lazy_factory_imports_its_target_when_called() -> None:
+    from fp2.lazy import lazy_factory
+
+    join = lazy_factory("os.path:join")
+    assert join("a", "b") == "a/b"
+    with pytest.raises(ValueError, match=r"expected 'module:attribute\.path'"):
+        lazy_factory("os.path.join")
 
 
 def test_the_python_api_is_at_top_level_and_lazy() -> None:

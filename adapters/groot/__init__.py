@@ -3,8 +3,8 @@
 ``GrootBackend.create(tiny=True)`` builds a tiny random GR00T N1.7 offline (real architecture, ~0.5 M
 parameters, a local byte tokenizer); ``GrootBackend.create(checkpoint=DIR)`` loads one saved by
 :meth:`GrootBackend.save` (lerobot layout + FP2 sidecars), never touching the hub. lerobot is imported only
-when a backend is built. :mod:`~fp2_adapters.groot.tcp_codec`, :mod:`~fp2_adapters.groot.batch` and
-:mod:`~fp2_adapters.groot.byte_tokenizer` are shared with the other lerobot-policy backends.
+when a backend is built. :mod:`~fp2_adapters.groot.tcp_codec` and :mod:`~fp2_adapters.groot.byte_tokenizer`
+are shared with the other lerobot-policy backends (batches are checked by :mod:`fp2.batch`).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from fp2.lazy import lazy_exports
 __getattr__, __dir__ = lazy_exports(
     __name__,
     {
-        "BatchError": "fp2_adapters.groot.batch",
+        "BatchError": "fp2.batch",
         "GrootBackendConfig": "fp2_adapters.groot.config",
         "tiny_backend_config": "fp2_adapters.groot.config",
         "tiny_model_configs": "fp2_adapters.groot.config",

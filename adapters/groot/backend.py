@@ -34,36 +34,25 @@ from typing import Any
 import torch
 from torch import nn
 
-from fp2.backend import BackendInfo, Batch, RFMOutput
+from fp2 import batch as batch_io
+from fp2.backend import BackendInfo, Batch, RFMOutput, seeded
 from fp2.checkpoint import CheckpointError
 from fp2.config import ConfigError, config_from_dict, config_to_dict
-from fp2_adapters.groot import batch as batch_io
 from fp2_adapters.groot.config import GrootBackendConfig, tiny_backend_config, tiny_model_configs
 from fp2_adapters.groot.lerobot_saved import TOKENIZER_DIR
-from fp2_adapters.groot.tcp_codec import MODEL_ACTION_DIM, TcpDeltaCodec, fake_tcp_batch
+from fp2_adapters.groot.tcp_codec import MODEL_ACTION_DIM
 from fp2_adapters.lerobot_policy import LerobotPolicyBackend
+from fp2_adapters.toy.fake_batch import fake_tcp_batch
 
 CHECKPOINT_TYPE = "fp2.groot"
 LORA_TARGET_MODULES = ("q_proj", "v_proj", "to_q", "to_k", "to_v")
 
 
-@contextmanager
-def seeded(seed: int | None, device: torch.device) -> Iterator[None]:
-    """Run with torch's generator(s) for ``device`` seeded (and restored afterwards); no-op for ``None``."""
-    if seed is None:
-        yield
-        return
-    with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
-        torch.manual_seed(seed)  # seeds the CPU and every CUDA generator
-        yield
-
-
 class GrootBackend(LerobotPolicyBackend):
-    """GR00T N1.7 (lerobot) as an FP2 backend. Build it with :meth:`create`; ``module`` is the ``GrootPolicy``
-    (or its peft wrapper)."""
+    """GR00T N1.7 (lerobot) as an FP2 backend. Build it with :meth:`create` (``tiny=True``: a tiny random
+    GR00T N1.7 offline; a checkpoint: see :meth:`load`); ``module`` is the ``GrootPolicy`` (or its peft
+    wrapper). ``num_forward_calls`` counts Qwen3-VL backbone passes (inference and training)."""
 
-    name = "groot"
-    checkpoint_type = CHECKPOINT_TYPE
     policy_type = "groot"
     config_class = GrootBackendConfig
 
@@ -79,43 +68,17 @@ class GrootBackend(LerobotPolicyBackend):
     ) -> None:
         from fp2_adapters.groot.inputs import GrootInputBuilder
 
-        self.config = config
         self.tokenizer = tokenizer
         self.model_config = dict(model_config)
         self.backbone_config = dict(backbone_config)
-        self.codec = TcpDeltaCodec(config.chunk_length)
-        self.checkpoint_path = checkpoint_path
-        self._backbone_passes = 0
-        self._hooked: int | None = None
-        self._module: nn.Module = policy
-        self._hook_backbone()
+        super().__init__(config, policy, checkpoint_path=checkpoint_path)
         groot = self.policy._groot_model
         self.inputs = GrootInputBuilder(config, tokenizer, groot.backbone.model.config)
 
     # --- construction ----------------------------------------------------------------------------
     @classmethod
-    def create(
-        cls,
-        checkpoint: str | os.PathLike[str] | None = None,
-        tiny: bool = False,
-        seed: int = 0,
-        **config_overrides: Any,
-    ) -> GrootBackend:
-        """Load ``checkpoint`` (a directory written by :meth:`save`), else build a tiny random GR00T N1.7
-        offline (``tiny=True``; weights drawn from ``seed``). ``config_overrides`` set
-        :class:`GrootBackendConfig` fields (for a checkpoint only the runtime ones: ``noise_seed``,
-        ``use_bf16``, ``action_period_s``)."""
-        if checkpoint is not None:
-            if tiny:
-                raise ConfigError(
-                    f"GrootBackend.create: checkpoint {checkpoint} fixes the model; drop tiny=True"
-                )
-            return cls.load(checkpoint, **config_overrides)
-        if not tiny:
-            raise ConfigError(
-                "GrootBackend.create: give a local checkpoint directory (a GR00T N1.7 saved by this backend) "
-                "or tiny=True; full-size weights cannot be built offline"
-            )
+    def build_tiny(cls, **config_overrides: Any) -> GrootBackend:
+        """``config_overrides`` set :class:`GrootBackendConfig` fields of :func:`tiny_backend_config`."""
         from fp2_adapters.groot.build import build_policy
         from fp2_adapters.groot.inputs import build_tiny_tokenizer
 
@@ -125,30 +88,12 @@ class GrootBackend(LerobotPolicyBackend):
             where="groot config",
         )
         model_config, backbone_config = tiny_model_configs(action_horizon=config.chunk_length)
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed)
-            policy = build_policy(config, model_config, backbone_config)
+        policy = build_policy(config, model_config, backbone_config)
         return cls(config, policy, build_tiny_tokenizer(), model_config, backbone_config)
 
     # --- what the model is -----------------------------------------------------------------------
-    def _module_changed(self) -> None:
-        self._hook_backbone()
-
-    def _hook_backbone(self) -> None:
-        backbone = self.policy._groot_model.backbone
-        if self._hooked == id(backbone):
-            return
-
-        def count(_module: nn.Module, _args: Any, _output: Any) -> None:
-            self._backbone_passes += 1
-
-        backbone.register_forward_hook(count)
-        self._hooked = id(backbone)
-
-    @property
-    def num_forward_calls(self) -> int:  # type: ignore[override]
-        """Qwen3-VL backbone passes so far (inference and training)."""
-        return self._backbone_passes
+    def _counted_module(self) -> nn.Module:
+        return self.policy._groot_model.backbone
 
     @property
     def info(self) -> BackendInfo:
@@ -222,16 +167,12 @@ class GrootBackend(LerobotPolicyBackend):
         def on_dit_block(_m: nn.Module, _a: Any, out: torch.Tensor) -> None:
             found["latent"] = out  # overwritten each denoising step: the last one stays
 
-        handles = [
+        with (  # torch's hook handles remove their hooks on exit
             groot.backbone.register_forward_hook(on_backbone),
             head.vl_self_attention.register_forward_hook(on_vl_context),
             head.model.transformer_blocks[-1].register_forward_hook(on_dit_block),
-        ]
-        try:
+        ):
             yield found
-        finally:
-            for handle in handles:
-                handle.remove()
 
     def infer(self, batch: Batch) -> RFMOutput:
         """One backbone pass → chunk ``(B, H_a, 8)``, tokens ``(B, S, D)``, mask ``(B, S)``, latent
@@ -239,28 +180,14 @@ class GrootBackend(LerobotPolicyBackend):
         tensors (cloned out of inference mode)."""
         state = batch_io.tcp_state(batch, backend=self.name)
         inputs = self.model_inputs(batch)
-        policy = self.policy
-        was_training = self._module.training
-        try:
-            with (
-                self._capture() as found,
-                torch.inference_mode(),
-                seeded(self.config.noise_seed, self.device),
-            ):
-                model_action = policy.predict_action_chunk(inputs)
-        finally:
-            self._module.train(was_training)
+        with self._capture() as found, self.inference(), seeded(self.config.noise_seed, self.device):
+            model_action = self.policy.predict_action_chunk(inputs)
         h = self.chunk_length
         tokens = found["backbone"] if self.config.token_source == "backbone" else found["vl_context"]
         latent = found["latent"][:, -int(self.model_config["action_horizon"]) :][:, :h]
         actions = self.codec.decode_action(state.to(model_action.device), model_action[:, :h].clone())
-        return RFMOutput(
-            actions=actions.clone(),
-            action_period_s=self.action_period_s,
-            tokens=tokens.float().clone(),
-            token_mask=found["mask"].bool().clone(),
-            _action_latent=latent.float().clone(),
-            backend=self.name,
+        return self.output(
+            actions.clone(), tokens.float().clone(), found["mask"].bool().clone(), latent.float().clone()
         )
 
     def training_loss(self, batch: Batch) -> torch.Tensor:
@@ -274,14 +201,7 @@ class GrootBackend(LerobotPolicyBackend):
     def make_fake_batch(
         self, batch_size: int = 1, *, with_actions: bool = False, seed: int = 0
     ) -> dict[str, Any]:
-        return fake_tcp_batch(
-            self.config.cameras,
-            self.config.image_size,
-            batch_size,
-            self.chunk_length,
-            with_actions=with_actions,
-            seed=seed,
-        )
+        return fake_tcp_batch(self, self.config.image_size, batch_size, with_actions=with_actions, seed=seed)
 
     # --- persistence -----------------------------------------------------------------------------
     def _fp2_config(self) -> dict[str, Any]:
@@ -331,9 +251,7 @@ class GrootBackend(LerobotPolicyBackend):
         load_lerobot_weights(policy, d)
         tokenizer = lerobot_saved.lerobot_tokenizer(d, model_config)
         backend = cls(config, policy, tokenizer, model_config, backbone_config, checkpoint_path=str(d))
-        backend.set_codec_stats(stats, d)
-        backend.eval()
-        return backend
+        return backend.loaded(stats, d)
 
 
-__all__ = ["CHECKPOINT_TYPE", "LORA_TARGET_MODULES", "GrootBackend", "seeded"]
+__all__ = ["CHECKPOINT_TYPE", "LORA_TARGET_MODULES", "GrootBackend"]

@@ -4,13 +4,8 @@
 from __future__ import annotations
 
 import fp2.plugins
+from fp2.lazy import lazy_factory
 from fp2.plugins import BackendSpec
-
-
-def _create(checkpoint: str | None = None, tiny: bool = False, **overrides: object) -> object:
-    from fp2_adapters.groot.backend import GrootBackend
-
-    return GrootBackend.create(checkpoint=checkpoint, tiny=tiny, **overrides)
 
 
 @fp2.plugins.hookimpl
@@ -18,7 +13,7 @@ def fp2_register_backends(register) -> None:  # type: ignore[no-untyped-def]
     register(
         BackendSpec(
             name="groot",
-            factory=_create,
+            factory=lazy_factory("fp2_adapters.groot.backend:GrootBackend.create"),
             description="GR00T N1.7 via lerobot 0.6.1 (Qwen3-VL backbone + flow-matching DiT action head)",
         )
     )

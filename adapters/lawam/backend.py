@@ -18,7 +18,6 @@ LoRA-adapted, ``adapter/`` in peft's format. LoRA targets: the world model's and
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
@@ -26,14 +25,15 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from fp2.backend import BackendInfo, Batch, RFMBackend, RFMOutput
-from fp2.checkpoint import CheckpointError, load_state_strict, read_checkpoint, write_checkpoint
-from fp2.config import ConfigError, config_from_dict, config_to_dict
-from fp2_adapters.groot import batch as batch_io
-from fp2_adapters.groot.tcp_codec import CodecNormalization, TcpDeltaCodec, fake_tcp_batch
+from fp2 import batch as batch_io
+from fp2.backend import BackendInfo, Batch, RFMOutput
+from fp2.checkpoint import Checkpoint, CheckpointError, load_state_strict
+from fp2.config_backend import ConfigBackend
+from fp2_adapters.groot.tcp_codec import CodecNormalization, TcpDeltaCodec
 from fp2_adapters.lawam.config import LawamConfig, tiny_config
 from fp2_adapters.lawam.encoder import FrozenVisualEncoder
 from fp2_adapters.lawam.model import LawamModel
+from fp2_adapters.toy.fake_batch import fake_tcp_batch
 from fp2_adapters.toy.tokenizer import HashedWordTokenizer
 
 CHECKPOINT_TYPE = "fp2.lawam"
@@ -42,11 +42,15 @@ LORA_TARGET_MODULES = ("to_q", "to_k", "to_v", "to_out", "ff_in", "ff_out")
 NEXT_PREFIX = "next_observation.images."
 
 
-class LawamBackend(CodecNormalization, RFMBackend):
-    """The LaWAM-style backend. Build it with :meth:`create`; ``module`` is the :class:`LawamModel` (or its
-    peft wrapper)."""
+class LawamBackend(CodecNormalization, ConfigBackend):
+    """The LaWAM-style backend. Build it with :meth:`create` (``tiny_config()`` if ``tiny``, else
+    :class:`LawamConfig`, with config overrides; the world model and expert are drawn from ``seed``, the
+    encoder is random or loaded from ``encoder_path``, a local transformers ``save_pretrained`` directory);
+    ``module`` is the :class:`LawamModel` (or its peft wrapper)."""
 
     name = "lawam"
+    config_class = LawamConfig
+    checkpoint_type = CHECKPOINT_TYPE
 
     def __init__(self, config: LawamConfig, model: LawamModel, *, checkpoint_path: str | None = None) -> None:
         self.config = config
@@ -56,30 +60,13 @@ class LawamBackend(CodecNormalization, RFMBackend):
         self.checkpoint_path = checkpoint_path
 
     @classmethod
-    def create(
-        cls,
-        checkpoint: str | os.PathLike[str] | None = None,
-        tiny: bool = False,
-        seed: int = 0,
-        **overrides: Any,
-    ) -> LawamBackend:
-        """Load ``checkpoint`` (a local directory written by :meth:`save`), else build a model
-        (``tiny_config()`` if ``tiny``) with ``overrides`` applied; the world model and expert are drawn from
-        ``seed``, the encoder is random or loaded from ``encoder_path`` (a local transformers
-        ``save_pretrained`` directory)."""
-        if checkpoint is not None:
-            if overrides or tiny:
-                raise ConfigError(
-                    f"LawamBackend.create: checkpoint {checkpoint} fixes the config; "
-                    f"drop tiny/overrides {sorted(overrides)}"
-                )
-            return cls.load(checkpoint)
-        base = tiny_config() if tiny else LawamConfig()
-        config = config_from_dict(LawamConfig, {**config_to_dict(base), **overrides}, where="lawam config")
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed)
-            encoder = FrozenVisualEncoder(config.encoder, config.image_size, config.encoder_path)
-            return cls(config, LawamModel(config, encoder))
+    def default_config(cls, tiny: bool) -> LawamConfig:
+        return tiny_config() if tiny else LawamConfig()
+
+    @classmethod
+    def build(cls, config: LawamConfig) -> LawamBackend:
+        encoder = FrozenVisualEncoder(config.encoder, config.image_size, config.encoder_path)
+        return cls(config, LawamModel(config, encoder))
 
     # --- what the model is -----------------------------------------------------------------------
     @property
@@ -114,7 +101,7 @@ class LawamBackend(CodecNormalization, RFMBackend):
                     )
             else:
                 img = batch_io.camera_image(batch, cam, b, backend=self.name)
-            images.append(img.float() / 255.0 if img.dtype == torch.uint8 else img.float())
+            images.append(batch_io.unit_float(img))
         size = self.config.image_size
         images = [
             F.interpolate(x, (size, size), mode="bilinear", antialias=True)
@@ -143,24 +130,14 @@ class LawamBackend(CodecNormalization, RFMBackend):
         Eval mode for the call (the module's mode is restored); outputs are ordinary tensors."""
         state = batch_io.tcp_state(batch, backend=self.name)
         inputs = self.model_inputs(batch)
-        was_training = self._module.training
-        self._module.eval()
-        try:
-            with torch.inference_mode():
-                out = self._module(**inputs)
-        finally:
-            self._module.train(was_training)
+        with self.inference():
+            out = self._module(**inputs)
         model_action = torch.cat(
             (out.delta_normalized, 2.0 * torch.sigmoid(out.gripper_logit[..., None]) - 1.0), -1
         )
         actions = self.codec.decode_action(state.to(model_action.device), model_action)
-        return RFMOutput(
-            actions=actions.clone(),
-            action_period_s=self.action_period_s,
-            tokens=out.tokens.clone(),
-            token_mask=out.token_mask.clone(),
-            _action_latent=out.action_latent.clone(),
-            backend=self.name,
+        return self.output(
+            actions.clone(), out.tokens.clone(), out.token_mask.clone(), out.action_latent.clone()
         )
 
     def training_loss(self, batch: Batch) -> torch.Tensor:
@@ -195,14 +172,7 @@ class LawamBackend(CodecNormalization, RFMBackend):
         self, batch_size: int = 1, *, with_actions: bool = False, seed: int = 0
     ) -> dict[str, Any]:
         """Random batch; ``with_actions`` adds a chunk and future frames ``next_observation.images.<cam>``."""
-        batch = fake_tcp_batch(
-            self.config.cameras,
-            self.config.image_size,
-            batch_size,
-            self.chunk_length,
-            with_actions=with_actions,
-            seed=seed,
-        )
+        batch = fake_tcp_batch(self, self.config.image_size, batch_size, with_actions=with_actions, seed=seed)
         if with_actions:
             g = torch.Generator().manual_seed(seed + 1)
             size = self.config.image_size
@@ -210,46 +180,32 @@ class LawamBackend(CodecNormalization, RFMBackend):
                 batch[f"{NEXT_PREFIX}{cam}"] = torch.rand(batch_size, 3, size, size, generator=g)
         return batch
 
-    # --- persistence -----------------------------------------------------------------------------
-    def save(self, directory: str | os.PathLike[str]) -> None:
-        """Atomic fp2 checkpoint + ``encoder/`` (+ ``adapter/``), see the module docstring."""
-        extra = {f"{ENCODER_DIR}/{k}": v for k, v in self.model.encoder.files().items()}
-        state = {k: v for k, v in self.model.state_dict().items() if not k.startswith("encoder.")}
-        write_checkpoint(
-            directory,
-            type=CHECKPOINT_TYPE,
-            config=config_to_dict(self.config),
-            state_dict=state,
-            stats=self.codec.stats(),
-            meta={
-                "encoder": ENCODER_DIR,
-                "base_checkpoint": self.checkpoint_path,
-            },
-            extra_files=extra,
-        )
+    # --- persistence (the checkpoint: :class:`~fp2.config_backend.ConfigBackend`'s + ``encoder/``) ------
+    def checkpoint_state(self) -> dict[str, torch.Tensor]:
+        return {k: v for k, v in self.model.state_dict().items() if not k.startswith("encoder.")}
+
+    def checkpoint_stats(self) -> dict[str, torch.Tensor]:
+        return self.codec.stats()
+
+    def checkpoint_meta(self) -> dict[str, Any]:
+        return {"encoder": ENCODER_DIR, **super().checkpoint_meta()}
+
+    def checkpoint_files(self) -> dict[str, bytes]:
+        return {f"{ENCODER_DIR}/{k}": v for k, v in self.model.encoder.files().items()}
 
     @classmethod
-    def load(cls, directory: str | os.PathLike[str]) -> LawamBackend:
-        """Rebuild from :meth:`save`'s directory offline; checks type, version and every tensor's shape."""
-        d = Path(directory)
-        ckpt = read_checkpoint(d, expected_type=CHECKPOINT_TYPE)
-        try:
-            config = config_from_dict(LawamConfig, ckpt.config, where=f"{d}/config.json:config")
-        except (ConfigError, ValueError) as e:
-            raise CheckpointError(f"checkpoint {d}: invalid LawamConfig ({e})") from e
-        encoder = FrozenVisualEncoder(
-            config.encoder, config.image_size, d / ckpt.meta.get("encoder", ENCODER_DIR)
-        )
+    def from_checkpoint(cls, config: LawamConfig, checkpoint: Checkpoint, directory: Path) -> LawamBackend:
+        encoder_dir = directory / checkpoint.meta.get("encoder", ENCODER_DIR)
+        encoder = FrozenVisualEncoder(config.encoder, config.image_size, encoder_dir)
         model = LawamModel(config, encoder)
-        state = dict(ckpt.state_dict)
+        state = dict(checkpoint.state_dict)
         state.update({f"encoder.{k}": v for k, v in encoder.state_dict().items()})
-        load_state_strict(model, state, where=str(d))
-        backend = cls(config, model, checkpoint_path=str(d))
+        load_state_strict(model, state, where=str(directory))
+        backend = cls(config, model)
         try:
-            backend.codec.set_stats(**ckpt.stats)
+            backend.codec.set_stats(**checkpoint.stats)
         except ValueError as e:
-            raise CheckpointError(f"checkpoint {d}: {e}") from e
-        backend.eval()
+            raise CheckpointError(f"checkpoint {directory}: {e}") from e
         return backend
 
 

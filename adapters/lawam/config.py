@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from fp2.config import ConfigError
+from fp2.config import ConfigError, require_multiple, require_range
 
 # Image normalisation each encoder family was trained with.
 ENCODER_IMAGE_STATS = {
@@ -33,11 +33,7 @@ class VisualEncoderConfig:
     def __post_init__(self) -> None:
         if self.kind not in ENCODER_IMAGE_STATS:
             raise ConfigError(f"VisualEncoderConfig.kind: expected 'siglip' or 'dinov2', got {self.kind!r}")
-        if self.hidden_size % self.num_heads != 0:
-            raise ConfigError(
-                f"VisualEncoderConfig.hidden_size={self.hidden_size} must be divisible by "
-                f"num_heads={self.num_heads}"
-            )
+        require_multiple(self, hidden_size="num_heads")
 
 
 @dataclass(frozen=True)
@@ -76,15 +72,7 @@ class LawamConfig:
     def __post_init__(self) -> None:
         if not self.cameras or len(set(self.cameras)) != len(self.cameras):
             raise ConfigError(f"LawamConfig.cameras: expected distinct names, got {list(self.cameras)}")
-        if self.image_size % self.encoder.patch_size != 0:
-            raise ConfigError(
-                f"LawamConfig.image_size={self.image_size}: expected a multiple of the encoder patch size "
-                f"{self.encoder.patch_size}"
-            )
-        if self.d_model % self.num_heads != 0:
-            raise ConfigError(
-                f"LawamConfig.d_model={self.d_model} must be divisible by num_heads={self.num_heads}"
-            )
+        require_multiple(self, image_size="encoder.patch_size", d_model="num_heads")
         counts = (
             "world_model_layers",
             "expert_layers",
@@ -92,9 +80,7 @@ class LawamConfig:
             "chunk_length",
             "max_instruction_tokens",
         )
-        for name in counts:
-            if getattr(self, name) < 1:
-                raise ConfigError(f"LawamConfig.{name}: expected >= 1, got {getattr(self, name)}")
+        require_range(self, **dict.fromkeys(counts, (1, None)))
         if self.vocab_size < 2:
             raise ConfigError(f"LawamConfig.vocab_size: expected >= 2 (pad + words), got {self.vocab_size}")
         if self.action_period_s <= 0 or self.future_offset_s <= 0:

@@ -4,13 +4,8 @@
 from __future__ import annotations
 
 import fp2.plugins
+from fp2.lazy import lazy_factory
 from fp2.plugins import BackendSpec
-
-
-def _create(checkpoint: str | None = None, tiny: bool = False, **overrides: object) -> object:
-    from fp2_adapters.lawam.backend import LawamBackend
-
-    return LawamBackend.create(checkpoint=checkpoint, tiny=tiny, **overrides)
 
 
 @fp2.plugins.hookimpl
@@ -18,7 +13,7 @@ def fp2_register_backends(register) -> None:  # type: ignore[no-untyped-def]
     register(
         BackendSpec(
             name="lawam",
-            factory=_create,
+            factory=lazy_factory("fp2_adapters.lawam.backend:LawamBackend.create"),
             description="LaWAM-style world-action model (frozen encoder → latent subgoal → action expert)",
         )
     )

@@ -30,7 +30,6 @@ Checkpoint directory: lerobot's layout (``config.json`` type ``lingbot_va`` + ``
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -39,23 +38,23 @@ from typing import Any
 import torch
 from torch import nn
 
-from fp2.backend import BackendInfo, Batch, RFMOutput
+from fp2 import batch as batch_io
+from fp2.backend import BackendInfo, Batch, RFMOutput, seeded
 from fp2.checkpoint import CheckpointError
-from fp2.config import ConfigError, config_from_dict
-from fp2_adapters.groot import batch as batch_io
-from fp2_adapters.groot.backend import seeded
+from fp2.config import ConfigError
 from fp2_adapters.groot.quiet import quiet_hf
-from fp2_adapters.groot.tcp_codec import MODEL_ACTION_DIM, TcpDeltaCodec, fake_tcp_batch
-from fp2_adapters.lerobot_policy import LerobotPolicyBackend
+from fp2_adapters.groot.tcp_codec import MODEL_ACTION_DIM
 from fp2_adapters.lerobot_wm.lingbot_config import (
     TEXT_TOKENS_FOR_TRAINING,
     LingbotBackendConfig,
     tiny_policy_kwargs,
 )
+from fp2_adapters.lerobot_wm.wan_backend import IMAGE_PREFIX, WanPolicyBackend
+from fp2_adapters.lerobot_wm.wan_frozen import WanFrozenParts
+from fp2_adapters.toy.fake_batch import fake_tcp_batch
 
 CHECKPOINT_TYPE = "fp2.lingbot_va"
 LORA_TARGET_MODULES = ("to_q", "to_k", "to_v")
-_IMAGE_PREFIX = "observation.images."
 
 
 def _policy_class() -> Any:
@@ -64,12 +63,11 @@ def _policy_class() -> Any:
     return LingBotVAPolicy
 
 
-class LingbotBackend(LerobotPolicyBackend):
+class LingbotBackend(WanPolicyBackend):
     """LingBot-VA (lerobot) as an FP2 backend. Build it with :meth:`create`; ``module`` is the
-    ``LingBotVAPolicy`` (or its peft wrapper)."""
+    ``LingBotVAPolicy`` (or its peft wrapper). ``num_forward_calls`` counts the video passes that commit the
+    predicted frames (and give the tokens): one per sample per infer."""
 
-    name = "lingbot_va"
-    checkpoint_type = CHECKPOINT_TYPE
     policy_type = "lingbot_va"
     config_class = LingbotBackendConfig
 
@@ -81,18 +79,11 @@ class LingbotBackend(LerobotPolicyBackend):
         checkpoint_path: str | None = None,
         owns_frozen: bool = False,
     ) -> None:
-        self.config = config
-        self.checkpoint_path = checkpoint_path
-        self.owns_frozen = owns_frozen
-        """True when the frozen VAE/text encoder were built or loaded from a checkpoint (saved with it)."""
-        self._module: nn.Module = policy
-        self._commit_passes = 0
         self._transformer_calls = 0
-        self._hooked: int | None = None
-        self._hook_transformer()
+        super().__init__(config, policy, checkpoint_path=checkpoint_path, owns_frozen=owns_frozen)
         pcfg = self.policy.config
         for key in pcfg.obs_cam_keys:
-            if not key.startswith(_IMAGE_PREFIX):
+            if not key.startswith(IMAGE_PREFIX):
                 raise ConfigError(
                     f"LingBot-VA obs_cam_keys: {key!r} is not an 'observation.images.<cam>' key"
                 )
@@ -105,40 +96,16 @@ class LingbotBackend(LerobotPolicyBackend):
                 f">= {MODEL_ACTION_DIM} "
                 f"channels < action_dim={pcfg.action_dim} (pose delta + gripper)"
             )
-        self.codec = TcpDeltaCodec(self.chunk_length)
 
     # --- construction ----------------------------------------------------------------------------
     @classmethod
-    def create(
-        cls,
-        checkpoint: str | os.PathLike[str] | None = None,
-        tiny: bool = False,
-        seed: int = 0,
-        cameras: tuple[str, ...] = ("global", "wrist"),
-        **config_overrides: Any,
-    ) -> LingbotBackend:
-        """Load ``checkpoint`` (a directory written by :meth:`save`), else build a tiny random LingBot-VA
-        offline (``tiny=True``; transformer, VAE and text encoder drawn from ``seed``). ``config_overrides``
-        set :class:`LingbotBackendConfig` fields."""
-        if checkpoint is not None:
-            if tiny:
-                raise ConfigError(
-                    f"LingbotBackend.create: checkpoint {checkpoint} fixes the model; drop tiny=True"
-                )
-            return cls.load(checkpoint, **config_overrides)
-        if not tiny:
-            raise ConfigError(
-                "LingbotBackend.create: give a local checkpoint directory (saved by this backend) or "
-                "tiny=True; "
-                "full-size weights cannot be built offline"
-            )
+    def _tiny_policy(cls, cameras: tuple[str, ...]) -> nn.Module:
         from lerobot.configs import FeatureType, PolicyFeature
         from lerobot.policies.lingbot_va.configuration_lingbot_va import LingBotVAConfig
 
         from fp2_adapters.lerobot_wm.wan_frozen import build_tiny_parts, lingbot_frozen, torch_dtype
 
-        config = config_from_dict(LingbotBackendConfig, config_overrides, where="lingbot_va config")
-        kwargs = tiny_policy_kwargs(tuple(cameras))
+        kwargs = tiny_policy_kwargs(cameras)
         size = (3, kwargs["height"], kwargs["width"])
         pcfg = LingBotVAConfig(
             **kwargs,
@@ -148,33 +115,29 @@ class LingbotBackend(LerobotPolicyBackend):
             },
         )
         policy_cls = _policy_class()  # imports diffusers, so quiet_hf() below can quiet it
-        with torch.random.fork_rng(devices=[]), quiet_hf():
-            torch.manual_seed(seed)
+        with quiet_hf():
             policy = policy_cls(pcfg)
             policy._frozen = lingbot_frozen(build_tiny_parts(torch_dtype(pcfg.dtype), pcfg.text_dim), pcfg)
-        return cls(config, policy.eval(), owns_frozen=True)
+        return policy.eval()
 
     # --- what the model is -----------------------------------------------------------------------
-    def _module_changed(self) -> None:
-        self._hook_transformer()
+    def _counted_module(self) -> nn.Module:
+        return self.policy.transformer
 
-    def _hook_transformer(self) -> None:
-        transformer = self.policy.transformer
-        if self._hooked == id(transformer):
-            return
-
-        def count(_m: nn.Module, _args: Any, kwargs: dict[str, Any]) -> None:
-            self._transformer_calls += 1
-            if not kwargs.get("action_mode", False) and kwargs.get("update_cache", 0) == 1:
-                self._commit_passes += 1
-
-        transformer.register_forward_pre_hook(count, with_kwargs=True)
-        self._hooked = id(transformer)
+    def _count(self, kwargs: dict[str, Any]) -> None:
+        self._transformer_calls += 1
+        if not kwargs.get("action_mode", False) and kwargs.get("update_cache", 0) == 1:
+            self._forward_passes += 1  # the video pass that commits the predicted frames
 
     @property
-    def num_forward_calls(self) -> int:  # type: ignore[override]
-        """Video passes that commit the predicted frames (and give the tokens): one per sample per infer."""
-        return self._commit_passes
+    def parts(self) -> WanFrozenParts:
+        from fp2_adapters.lerobot_wm.wan_frozen import lingbot_parts
+
+        self.policy._ensure_frozen_modules()
+        return lingbot_parts(self.policy._frozen)
+
+    def _frozen_source(self) -> str | None:
+        return self.policy.config.wan_pretrained_path
 
     @property
     def num_transformer_calls(self) -> int:
@@ -190,7 +153,7 @@ class LingbotBackend(LerobotPolicyBackend):
             chunk_length=(pcfg.frame_chunk_size - 1) * pcfg.action_per_frame,
             action_period_s=self.config.action_period_s,
             lora_targets=LORA_TARGET_MODULES,
-            cameras=tuple(key[len(_IMAGE_PREFIX) :] for key in pcfg.obs_cam_keys),
+            cameras=tuple(key[len(IMAGE_PREFIX) :] for key in pcfg.obs_cam_keys),
             training_clip_offsets_s=tuple(k * self.config.action_period_s for k in range(frames)),
         )
 
@@ -203,19 +166,11 @@ class LingbotBackend(LerobotPolicyBackend):
         return pcfg.frame_chunk_size * (h // p[1]) * (w // p[2]) // p[0]
 
     # --- inputs ----------------------------------------------------------------------------------
-    def _images(self, batch: Batch, b: int, *, clips: bool) -> dict[str, torch.Tensor]:
-        """``obs_cam_keys`` → float images in [0, 1]: ``(B, 3, H, W)`` (frame 0 of a clip), or the clips."""
-        out = {}
-        for cam, key in zip(self.camera_names, self.policy.config.obs_cam_keys, strict=True):
-            img = batch_io.camera_image(batch, cam, b, backend=self.name, allow_clip=True)
-            img = img.float() / 255.0 if img.dtype == torch.uint8 else img.float()
-            if clips:
-                if img.ndim != 5:
-                    raise batch_io.BatchError(self._clip_message(key, img))
-            elif img.ndim == 5:
-                img = img[:, 0]
-            out[key] = img.to(self.device)
-        return out
+    def _clip_error(self, key: str, img: torch.Tensor) -> str | None:
+        f = self.policy.config.frame_chunk_size
+        if img.ndim == 5 and 1 + (img.shape[1] - 1) // 4 == f:
+            return None
+        return self._clip_message(key, img)
 
     def _clip_message(self, key: str, img: torch.Tensor) -> str:
         f = self.policy.config.frame_chunk_size
@@ -241,15 +196,11 @@ class LingbotBackend(LerobotPolicyBackend):
             elif mode.get("key") == (True, 1):
                 found["latent"] = out[:1]
 
-        handles = [
+        with (  # torch's hook handles remove their hooks on exit
             transformer.register_forward_pre_hook(on_call, with_kwargs=True),
             transformer.blocks[-1].register_forward_hook(on_last_block),
-        ]
-        try:
+        ):
             yield found
-        finally:
-            for handle in handles:
-                handle.remove()
 
     def infer(self, batch: Batch) -> RFMOutput:
         """Per sample one stateless first chunk → chunk ``(B, H_a, 8)``, tokens ``(B, S, D)`` (predicted
@@ -262,35 +213,21 @@ class LingbotBackend(LerobotPolicyBackend):
         policy = self.policy
         apf = policy.config.action_per_frame
         actions, tokens, latents = [], [], []
-        was_training = self._module.training
         try:
             for i in range(b):
                 sample: dict[str, Any] = {key: img[i : i + 1] for key, img in images.items()}
                 sample["task"] = [texts[i]]
                 policy.reset()
-                with (
-                    self._capture() as found,
-                    torch.inference_mode(),
-                    seeded(self.config.noise_seed, self.device),
-                ):
+                with self._capture() as found, self.inference(), seeded(self.config.noise_seed, self.device):
                     model_action = policy.predict_action_chunk(sample)
                 actions.append(model_action.clone())
                 tokens.append(found["tokens"].float().clone())
                 latents.append(found["latent"][:, apf:].float().clone())
         finally:
             policy.reset()  # no streaming state survives a call
-            self._module.train(was_training)
         model_action = torch.cat(actions)
         decoded = self.codec.decode_action(state.to(model_action.device), model_action)
-        tok = torch.cat(tokens)
-        return RFMOutput(
-            actions=decoded,
-            action_period_s=self.action_period_s,
-            tokens=tok,
-            token_mask=torch.ones(tok.shape[:2], dtype=torch.bool, device=tok.device),
-            _action_latent=torch.cat(latents),
-            backend=self.name,
-        )
+        return self.output(decoded, torch.cat(tokens), action_latent=torch.cat(latents))
 
     def training_loss(self, batch: Batch) -> torch.Tensor:
         """lerobot's dual-stream flow-matching loss (video latents + actions), on CPU through
@@ -317,9 +254,6 @@ class LingbotBackend(LerobotPolicyBackend):
         clips = self._images(batch, b, clips=True)
         action, valid = batch_io.action_chunk(batch, b, h, backend=self.name)
         fc, apf = pcfg.frame_chunk_size, pcfg.action_per_frame
-        for key, clip in clips.items():
-            if 1 + (clip.shape[1] - 1) // 4 != fc:
-                raise batch_io.BatchError(self._clip_message(key, clip))
         policy.reset()  # the KV cache must be empty for the training forward
         policy._ensure_frozen_modules()
         text_emb = policy._get_t5_prompt_embeds(texts, pcfg.max_sequence_length)
@@ -348,60 +282,32 @@ class LingbotBackend(LerobotPolicyBackend):
         pcfg = self.policy.config
         frames = 4 * pcfg.frame_chunk_size if with_actions else None
         return fake_tcp_batch(
-            self.camera_names,
-            pcfg.height,
-            batch_size,
-            self.chunk_length,
-            with_actions=with_actions,
-            seed=seed,
-            frames=frames,
+            self, pcfg.height, batch_size, with_actions=with_actions, seed=seed, frames=frames
         )
 
     # --- persistence -----------------------------------------------------------------------------
-    def _bundles_frozen(self) -> bool:
-        return self.owns_frozen or self.config.bundle_frozen
-
-    def _fp2_meta(self) -> dict[str, Any]:
-        return {"frozen": "bundled" if self._bundles_frozen() else self.policy.config.wan_pretrained_path}
-
-    def _save_extras(self, directory: Path) -> None:
-        from fp2_adapters.lerobot_wm.wan_frozen import lingbot_parts, save_parts
-
-        if self._bundles_frozen():
-            self.policy._ensure_frozen_modules()
-            save_parts(lingbot_parts(self.policy._frozen), directory)
-
     @classmethod
-    def load(cls, directory: str | os.PathLike[str], **config_overrides: Any) -> LingbotBackend:
-        """Rebuild from :meth:`save`'s directory offline; frozen modules from the checkpoint if bundled, else
-        from the local directory ``wan_pretrained_path`` names."""
+    def _load_policy(cls, config: Any, policy_config: Any, directory: Path, bundled: bool) -> nn.Module:
+        """Frozen modules bundled, else from the local directory ``wan_pretrained_path`` names."""
         from transformers.initialization import no_init_weights
 
-        from fp2_adapters.groot.build import load_lerobot_weights, read_lerobot_config
+        from fp2_adapters.groot.build import load_lerobot_weights
         from fp2_adapters.lerobot_wm.wan_frozen import has_parts, lingbot_frozen, load_parts, torch_dtype
 
-        d = Path(directory)
-        config, _, stats = cls.read_fp2(d, config_overrides)
-        pcfg = read_lerobot_config(d, "lingbot_va")
-        if not torch.cuda.is_available():
-            pcfg.device = "cpu"
-        policy_cls = _policy_class()
         with no_init_weights(), quiet_hf():
-            policy = policy_cls(pcfg)
-        load_lerobot_weights(policy, d)
-        bundled = has_parts(d)
-        frozen_dir = d if bundled else Path(pcfg.wan_pretrained_path)
+            policy = _policy_class()(policy_config)
+        load_lerobot_weights(policy, directory)
+        frozen_dir = directory if bundled else Path(policy_config.wan_pretrained_path)
         if not bundled and not has_parts(frozen_dir):
             raise CheckpointError(
-                f"LingBot-VA checkpoint {d}: no bundled vae/, text_encoder/, tokenizer/, and "
-                "wan_pretrained_path="
-                f"{pcfg.wan_pretrained_path!r} is not a local directory with them (the hub is never used)"
+                f"LingBot-VA checkpoint {directory}: no bundled vae/, text_encoder/, tokenizer/, and "
+                f"wan_pretrained_path={policy_config.wan_pretrained_path!r} is not a local directory with "
+                "them (the hub is never used)"
             )
-        policy._frozen = lingbot_frozen(load_parts(frozen_dir, torch_dtype(pcfg.dtype)), pcfg)
-        backend = cls(config, policy.eval(), checkpoint_path=str(d), owns_frozen=bundled)
-        backend.set_codec_stats(stats, d)
-        backend.eval()
-        return backend
+        policy._frozen = lingbot_frozen(
+            load_parts(frozen_dir, torch_dtype(policy_config.dtype)), policy_config
+        )
+        return policy.eval()
 
 
 __all__ = ["CHECKPOINT_TYPE", "LORA_TARGET_MODULES", "LingbotBackend"]

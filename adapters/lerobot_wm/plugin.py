@@ -5,19 +5,8 @@ does not import lerobot."""
 from __future__ import annotations
 
 import fp2.plugins
+from fp2.lazy import lazy_factory
 from fp2.plugins import BackendSpec
-
-
-def _create_lingbot(checkpoint: str | None = None, tiny: bool = False, **overrides: object) -> object:
-    from fp2_adapters.lerobot_wm.lingbot import LingbotBackend
-
-    return LingbotBackend.create(checkpoint=checkpoint, tiny=tiny, **overrides)
-
-
-def _create_fastwam(checkpoint: str | None = None, tiny: bool = False, **overrides: object) -> object:
-    from fp2_adapters.lerobot_wm.fastwam import FastwamBackend
-
-    return FastwamBackend.create(checkpoint=checkpoint, tiny=tiny, **overrides)
 
 
 @fp2.plugins.hookimpl
@@ -25,14 +14,14 @@ def fp2_register_backends(register) -> None:  # type: ignore[no-untyped-def]
     register(
         BackendSpec(
             name="lingbot_va",
-            factory=_create_lingbot,
+            factory=lazy_factory("fp2_adapters.lerobot_wm.lingbot:LingbotBackend.create"),
             description="LingBot-VA via lerobot 0.6.1 (Wan2.2 world model: future frames, then actions)",
         )
     )
     register(
         BackendSpec(
             name="fastwam",
-            factory=_create_fastwam,
+            factory=lazy_factory("fp2_adapters.lerobot_wm.fastwam:FastwamBackend.create"),
             description="FastWAM via lerobot 0.6.1 (Wan2.2 video DiT + action DiT, mixture of transformers)",
         )
     )

@@ -21,7 +21,6 @@ with ``S = len(cameras) · grid² + 2 + chunk_length``.
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,9 +29,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from fp2.backend import BackendCapabilityError, BackendInfo, RFMBackend, RFMOutput
-from fp2.checkpoint import CheckpointError, load_state_strict, read_checkpoint, write_checkpoint
-from fp2.config import ConfigError, config_from_dict, config_to_dict
+from fp2.backend import BackendCapabilityError, BackendInfo, RFMOutput
+from fp2.checkpoint import Checkpoint, load_state_strict
+from fp2.config import ConfigError, config_from_dict, config_to_dict, require_multiple, require_range
+from fp2.config_backend import ConfigBackend
 
 CHECKPOINT_TYPE = "fp2.oracle_backend"
 PLAN_KEY = "privileged.camera_plan"
@@ -51,13 +51,8 @@ class OracleConfig:
     seed: int = 0  # the frozen encoder's weights
 
     def __post_init__(self) -> None:
-        if self.image_size % self.grid != 0:
-            raise ConfigError(
-                f"OracleConfig.image_size={self.image_size}: expected a multiple of grid={self.grid}"
-            )
-        for name in ("grid", "token_dim", "chunk_length"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"OracleConfig.{name}: expected >= 1, got {getattr(self, name)}")
+        require_range(self, grid=(1, None), token_dim=(1, None), chunk_length=(1, None))
+        require_multiple(self, image_size="grid")
         if not self.action_period_s > 0:
             raise ConfigError(f"OracleConfig.action_period_s={self.action_period_s}: expected > 0")
 
@@ -96,10 +91,12 @@ class OracleEncoder(nn.Module):
         return self.norm(torch.cat(tokens, dim=1))
 
 
-class OracleBackend(RFMBackend):
+class OracleBackend(ConfigBackend):
     """The privileged camera-only plan as an RFM (see the module docstring)."""
 
     name = "oracle"
+    config_class = OracleConfig
+    checkpoint_type = CHECKPOINT_TYPE
     privileged = True
     """The runtime adds the robot's ``privileged_observation()`` to this backend's batches."""
     trainable = False
@@ -163,9 +160,8 @@ class OracleBackend(RFMBackend):
         images = [torch.as_tensor(batch[f"observation.images.{cam}"]).float() for cam in self.camera_names]
         tokens = self._module(images, state, time_s, chunk)
         self.num_forward_calls += 1
-        mask = torch.ones(tokens.shape[:2], dtype=torch.bool)
         # The first waypoint is the plan at the observation time.
-        return RFMOutput(chunk, self.action_period_s, tokens, mask, backend=self.name, action_start_s=0.0)
+        return self.output(chunk, tokens, action_start_s=0.0)
 
     def training_loss(self, batch: Any) -> torch.Tensor:
         raise BackendCapabilityError(
@@ -194,26 +190,14 @@ class OracleBackend(RFMBackend):
             batch["action_is_pad"] = torch.zeros(b, h, dtype=torch.bool)
         return batch
 
-    # --- persistence -------------------------------------------------------------------------
-    def save(self, directory: str | os.PathLike[str]) -> None:
-        write_checkpoint(
-            directory,
-            type=CHECKPOINT_TYPE,
-            config=config_to_dict(self.config),
-            state_dict=self._module.state_dict(),
-            meta={"privileged": True},
-        )
+    # --- persistence (the checkpoint: :class:`~fp2.config_backend.ConfigBackend`'s) ------------
+    def checkpoint_meta(self) -> dict[str, Any]:
+        return {"privileged": True}
 
     @classmethod
-    def load(cls, directory: str | os.PathLike[str]) -> OracleBackend:
-        d = Path(directory)
-        ckpt = read_checkpoint(d, expected_type=CHECKPOINT_TYPE)
-        try:
-            config = config_from_dict(OracleConfig, ckpt.config, where=f"{d}/config.json")
-        except ConfigError as e:
-            raise CheckpointError(f"checkpoint {d}: bad oracle config: {e}") from e
+    def from_checkpoint(cls, config: OracleConfig, checkpoint: Checkpoint, directory: Path) -> OracleBackend:
         backend = cls(config)
-        load_state_strict(backend._module, ckpt.state_dict, where=str(d))
+        load_state_strict(backend._module, checkpoint.state_dict, where=str(directory))
         return backend.freeze()
 
 

@@ -248,7 +248,7 @@ class PiBackend(RFMBackend):
 
     # --- inputs ------------------------------------------------------------------------------
     def _frame(self, batch: Batch) -> tuple[dict[str, Any], torch.Tensor]:
-        return lerobot_frame(batch, self.config.cameras, f"{self.name} backend")
+        return lerobot_frame(batch, self.config.cameras, self.name)
 
     def _noise(self, batch_size: int, seed: int | None) -> torch.Tensor | None:
         seed = self.config.noise_seed if seed is None else seed
@@ -272,13 +272,9 @@ class PiBackend(RFMBackend):
         processed = self.preprocessor(frame)
         noise = self._noise(state.shape[0], seed)
         kwargs = {"noise": noise} if noise is not None else {}
-        was_training = self._module.training
-        try:
-            with self._capture.capture() as record, torch.inference_mode():
-                normalized = self.policy.predict_action_chunk(processed, **kwargs)
-                raw = self.postprocessor(normalized)
-        finally:
-            self._module.train(was_training)
+        with self._capture.capture() as record, self.inference():
+            normalized = self.policy.predict_action_chunk(processed, **kwargs)
+            raw = self.postprocessor(normalized)
         if record.prefix_passes != 1 or record.mask_calls != 1 or record.expert_states is None:
             raise RuntimeError(
                 f"{self.name} backend: expected one prefix pass per inference, saw {record.prefix_passes} "
@@ -289,14 +285,7 @@ class PiBackend(RFMBackend):
         mask = record.prefix_mask.bool().clone()
         chunk = to_tcp_chunk(raw[:, : self.chunk_length].float().to(tokens.device), state.to(tokens.device))
         latent = record.expert_states[:, -self.policy.config.chunk_size :].float().clone()
-        return RFMOutput(
-            actions=chunk.clone(),
-            action_period_s=self.action_period_s,
-            tokens=tokens,
-            token_mask=mask,
-            _action_latent=latent,
-            backend=self.name,
-        )
+        return self.output(chunk.clone(), tokens, mask, latent)
 
     def training_loss(self, batch: Batch) -> torch.Tensor:
         """lerobot's flow-matching loss (``PI0Pytorch.forward``: MSE between predicted and true velocity) on
@@ -311,7 +300,7 @@ class PiBackend(RFMBackend):
 
         frame, state = self._frame(batch)
         frame[ACTION_KEY], pad = action_targets(
-            batch, state.shape[0], self.policy.config.chunk_size, f"{self.name} backend"
+            batch, state.shape[0], self.policy.config.chunk_size, self.name
         )
         processed = self.preprocessor(frame)
         policy = self.policy

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from fp2.config import ConfigError
+from fp2.config import ConfigError, require_multiple, require_range
 
 PiVariant = Literal["pi0", "pi05"]
 VARIANTS: tuple[str, ...] = ("pi0", "pi05")
@@ -43,7 +43,7 @@ class TinyPiArchitecture:
     vocab_size: int = 384
 
     def __post_init__(self) -> None:
-        for name in (
+        counts = (
             "vlm_width",
             "vlm_mlp_dim",
             "expert_width",
@@ -57,18 +57,13 @@ class TinyPiArchitecture:
             "vision_heads",
             "patch_size",
             "vocab_size",
-        ):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"TinyPiArchitecture.{name}: expected >= 1, got {getattr(self, name)}")
+        )
+        require_range(self, **dict.fromkeys(counts, (1, None)))
         if GEMMA_NUM_HEADS % self.num_kv_heads != 0:
             raise ConfigError(
                 f"TinyPiArchitecture.num_kv_heads={self.num_kv_heads}: must divide {GEMMA_NUM_HEADS} heads"
             )
-        if self.vision_width % self.vision_heads != 0:
-            raise ConfigError(
-                f"TinyPiArchitecture.vision_width={self.vision_width} must be divisible by "
-                f"vision_heads={self.vision_heads}"
-            )
+        require_multiple(self, vision_width="vision_heads")
 
 
 @dataclass(frozen=True)

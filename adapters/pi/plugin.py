@@ -7,19 +7,8 @@ happens when a backend is built.
 from __future__ import annotations
 
 import fp2.plugins
+from fp2.lazy import lazy_factory
 from fp2.plugins import BackendSpec
-
-
-def _create_pi0(checkpoint: str | None = None, tiny: bool = False, **kwargs: object) -> object:
-    from fp2_adapters.pi.backend import Pi0Backend
-
-    return Pi0Backend.create(checkpoint, tiny, **kwargs)
-
-
-def _create_pi05(checkpoint: str | None = None, tiny: bool = False, **kwargs: object) -> object:
-    from fp2_adapters.pi.backend import Pi05Backend
-
-    return Pi05Backend.create(checkpoint, tiny, **kwargs)
 
 
 @fp2.plugins.hookimpl
@@ -27,14 +16,14 @@ def fp2_register_backends(register) -> None:  # type: ignore[no-untyped-def]
     register(
         BackendSpec(
             name="pi0",
-            factory=_create_pi0,
+            factory=lazy_factory("fp2_adapters.pi.backend:Pi0Backend.create"),
             description="π0 (lerobot PI0Policy): PaliGemma prefix tokens + flow-matching action expert",
         )
     )
     register(
         BackendSpec(
             name="pi05",
-            factory=_create_pi05,
+            factory=lazy_factory("fp2_adapters.pi.backend:Pi05Backend.create"),
             description="π0.5 (lerobot PI05Policy): prefix with discretised state + adaRMS action expert",
         )
     )

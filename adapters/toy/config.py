@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from fp2.config import ConfigError
+from fp2.config import ConfigError, require_multiple, require_range
 
 
 @dataclass(frozen=True)
@@ -63,11 +63,7 @@ class ToyRFMConfig:
             raise ConfigError("ToyRFMConfig.cameras: expected at least one camera name")
         if len(set(self.cameras)) != len(self.cameras):
             raise ConfigError(f"ToyRFMConfig.cameras: duplicate names in {list(self.cameras)}")
-        if self.image_size % self.patch_size != 0:
-            raise ConfigError(
-                f"ToyRFMConfig.image_size={self.image_size}: expected a multiple of "
-                f"patch_size={self.patch_size}"
-            )
+        require_multiple(self, image_size="patch_size", d_model="num_heads")
         if self.image_encoder not in ("keypoints", "patches"):
             raise ConfigError(
                 f"ToyRFMConfig.image_encoder: expected 'keypoints' or 'patches', got {self.image_encoder!r}"
@@ -83,10 +79,6 @@ class ToyRFMConfig:
             raise ConfigError(f"ToyRFMConfig.shift_px: expected >= 0, got {self.shift_px}")
         if self.patch_size % 2 != 0:
             raise ConfigError(f"ToyRFMConfig.patch_size={self.patch_size}: expected an even number")
-        if self.d_model % self.num_heads != 0:
-            raise ConfigError(
-                f"ToyRFMConfig.d_model={self.d_model} must be divisible by num_heads={self.num_heads}"
-            )
         if self.state_dim != 8 or self.action_dim != 8:
             raise ConfigError(
                 "ToyRFMConfig.state_dim/action_dim: the toy RFM uses TCP_POSE_QUAT_GRIPPER "
@@ -94,9 +86,7 @@ class ToyRFMConfig:
             )
         counts = ("num_layers", "num_heads", "action_head_layers", "chunk_length", "max_instruction_tokens",
                   "conv_channels", "num_keypoints", "feature_grid")  # fmt: skip
-        for name in counts:
-            if getattr(self, name) < 1:
-                raise ConfigError(f"ToyRFMConfig.{name}: expected >= 1, got {getattr(self, name)}")
+        require_range(self, **dict.fromkeys(counts, (1, None)))
         if self.vocab_size < 2:
             raise ConfigError(f"ToyRFMConfig.vocab_size: expected >= 2 (pad + words), got {self.vocab_size}")
         if self.action_period_s <= 0:

@@ -1,6 +1,6 @@
-"""Validation of FP2 batches for the lerobot-policy backends (GR00T, LingBot-VA) and LaWAM.
+"""Validated access to the keys of an FP2 batch (the lerobot conventions of :mod:`fp2.backend`).
 
-Every accessor names the backend, the key and the expected shape when a batch is wrong.
+For adapters: every accessor names the backend, the key and the expected shape when a batch is wrong.
 """
 
 from __future__ import annotations
@@ -56,14 +56,18 @@ def camera_image(
 ) -> torch.Tensor:
     """``observation.images.<cam>`` as ``(B, 3, H, W)`` (or a ``(B, T, 3, H, W)`` clip if ``allow_clip``)."""
     key = f"observation.images.{cam}"
-    expected = "(B, 3, H, W) or (B, T, 3, H, W)" if allow_clip else "(B, 3, H, W)"
+    b = batch_size
+    expected = f"({b}, 3, H, W) or ({b}, T, 3, H, W)" if allow_clip else f"({b}, 3, H, W)"
     img = tensor(batch, key, f"{expected} float in [0, 1] or uint8", backend=backend)
     ok = img.ndim == 4 or (allow_clip and img.ndim == 5)
     if not ok or img.shape[0] != batch_size or img.shape[-3] != 3:
-        raise BatchError(
-            f"{backend} backend: {key!r} must be {expected} RGB with B={batch_size}, got {tuple(img.shape)}"
-        )
+        raise BatchError(f"{backend} backend: {key!r} must be {expected} RGB, got {tuple(img.shape)}")
     return img
+
+
+def unit_float(img: torch.Tensor) -> torch.Tensor:
+    """An image as float in [0, 1]: uint8 is scaled by 1/255, a float image is taken as it is."""
+    return img.float() / 255.0 if img.dtype == torch.uint8 else img.float()
 
 
 def action_chunk(
