@@ -1,4 +1,4 @@
-"""Atomic directory writes: fill a temporary sibling, then swap it into place (no torch import here).
+"""Atomic writes: fill a temporary sibling, then swap it into place (directories; text files); no torch here.
 
 Temporaries are named ``.X.tmp-<pid>`` (being filled), ``.X.old-<pid>`` (the previous ``X`` during the
 swap) and ``.X.writing-<pid>`` (a dataset being recorded); :func:`remove_stale_temporaries` removes those
@@ -91,3 +91,23 @@ def remove_stale_temporaries(directory: str | os.PathLike[str], name: str | None
             shutil.rmtree(entry, ignore_errors=True)
         else:
             entry.unlink(missing_ok=True)
+
+
+def atomic_write_texts(files: Mapping[str | os.PathLike[str], str]) -> None:
+    """Write each ``{path: text}`` to a temporary sibling ``.X.tmp-<pid>`` first, then rename them all into
+    place: a failure while writing leaves every target as it was (a reader never sees half a file)."""
+    staged: list[tuple[Path, Path]] = []
+    try:
+        for target, text in files.items():
+            path = Path(target)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            remove_stale_temporaries(path.parent, path.name)
+            tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+            tmp.write_text(text)
+            staged.append((tmp, path))
+        for tmp, path in staged:
+            os.replace(tmp, path)
+    except BaseException:
+        for tmp, _ in staged:
+            tmp.unlink(missing_ok=True)
+        raise

@@ -126,6 +126,8 @@ class BackendInfo:
             :meth:`RFMBackend.training_loss` needs per camera, as ``observation.images.<cam>``
             ``(B, T, 3, H, W)``; None = one image ``(B, 3, H, W)``. World models that learn to predict future
             frames set this (lerobot's ``observation_delta_indices``).
+        reads_wrench: the backend reads the measured wrench ``observation.wrench`` (B, 6) as an input: a
+            force-aware RFM (the toy's ``wrench_token``, as ForceVLA / TA-VLA feed it).
     """
 
     token_dim: int
@@ -135,6 +137,7 @@ class BackendInfo:
     lora_targets: tuple[str, ...] = ()
     cameras: tuple[str, ...] = ()
     training_clip_offsets_s: tuple[float, ...] | None = None
+    reads_wrench: bool = False
 
     def __post_init__(self) -> None:
         for name in ("token_dim", "chunk_length"):

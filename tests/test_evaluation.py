@@ -137,3 +137,10 @@ def test_two_trial_eval_run_end_to_end(
         assert all(warning in t.warnings for t in trials)
         if method == "fp2":
             assert "pi" in trials[0].latency_ms
+    # what the evals wrote is enough for `fp2 report` (Table I rows of the two methods)
+    from fp2.evaluation.tables import build_tables
+
+    rows = json.loads(build_tables([tmp_path / "foundation", tmp_path / "fp2"], ["1"])["table1.json"])["rows"]
+    assert [(r["backend"], r["task"], r["method"], r["trials"], r["seed"]) for r in rows] == [
+        ("toy", "insert_peg", m, 2, 100_000) for m in ("foundation", "fp2")
+    ]

@@ -78,6 +78,7 @@ class ToyBackend(RFMBackend):
             action_period_s=c.action_period_s,
             lora_targets=LORA_TARGET_MODULES,
             cameras=tuple(c.cameras),
+            reads_wrench=c.wrench_token,
         )
 
     @property

@@ -24,6 +24,7 @@ CORE_COMMAND_MODULES: tuple[str, ...] = (
     "fp2.cli.train_cmd",
     "fp2.cli.eval_cmd",
     "fp2.cli.view_cmd",
+    "fp2.cli.report_cmd",
 )
 
 

@@ -268,18 +268,9 @@ def evaluate(
     warnings = merge(warns, *(r.warnings for r in results))
     name = results[0].method
     save_trials(out / f"trials_{_safe(name)}", results)
-    write_metrics(
-        out,
-        {name: summary},
-        extra={
-            "task": spec.task,
-            "seed": seed,
-            "trials": trials,
-            "variant": spec.variant,
-            "warnings": warnings,
-        },
-    )
-    write_summary(out, {name: summary}, title=f"{spec.task}: {name}", cr_task=spec.task == "wipe_curve")
+    write_metrics(out, {name: summary}, extra={**eval_record(spec, trials, seed), "warnings": warnings})
+    cr_task = score_metric(spec.task) == "CR"
+    write_summary(out, {name: summary}, title=f"{spec.task}: {name}", cr_task=cr_task)
     if warnings:
         with (out / "summary.md").open("a") as f:
             f.write("\n## Warnings\n\n" + "".join(f"- {w}\n" for w in warnings))
@@ -292,6 +283,32 @@ def evaluate(
         with (out / "summary.md").open("a") as f:
             f.write("\n## Viewing\n\n" + "".join(f"- {p}\n" for p in viewed))
     return {**summary.to_json(), "warnings": warnings} | ({"views": viewed} if viewed else {})
+
+
+def score_metric(task: str) -> str:
+    """``"CR"`` where a trial's score is a completion fraction (wipe_curve), else ``"SR"`` (1/0)."""
+    return "CR" if task == "wipe_curve" else "SR"
+
+
+def eval_record(spec: EvalSpec, trials: int, seed: int) -> dict[str, Any]:
+    """What ran, beside the metrics in ``metrics.json`` (``fp2 report`` builds the paper's tables from it):
+    task, its score (SR or CR), test-world seeds, held-out ``variant`` (None: the seen object), the eval
+    ``method``, the π_F variant (None for the foundation alone), the stage-1 backend and whether it reads
+    the wrench (None: a stage-1 output written before fp2 recorded it)."""
+    from fp2.training.rfm_stages import read_adapted_header
+
+    header = read_adapted_header(spec.run.adapted)
+    return {
+        "task": spec.task,
+        "score": score_metric(spec.task),
+        "seed": seed,
+        "trials": trials,
+        "variant": spec.variant,
+        "eval_method": spec.method,
+        "policy_variant": None if spec.method == "foundation" else spec.policy_variant,
+        "backend": header["backend"],
+        "rfm_reads_wrench": header.get("reads_wrench"),
+    }
 
 
 def _write_views(

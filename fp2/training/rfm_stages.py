@@ -198,6 +198,7 @@ def adapt_backend(
             "base": base_ref,
             "mode": kind,
             "lora_rank": None if config.full else config.lora_rank,
+            "reads_wrench": backend.info.reads_wrench,
             "datasets": _paths(datasets),
             "result": _summary(result),
             "held_out_before": held_before,
@@ -224,6 +225,7 @@ def _save_untrained(
             "base": None,
             "mode": "untrained",
             "lora_rank": None,
+            "reads_wrench": backend.info.reads_wrench,
             "datasets": _paths(datasets),
             "result": _summary(result),
         }
