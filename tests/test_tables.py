@@ -199,3 +199,28 @@ def test_fp2_report_command_writes_both_tables_and_fails_in_one_line(tmp_path: P
         main(["report", "--which", "1", "--out", str(out), *evals])
     err = capsys.readouterr().err.strip().splitlines()
     assert done.value.code == 1 and len(err) == 1 and "pass --overwrite" in err[0]
+
+
+def test_force_aware_rfm_runs_through_pretrain_adapt_and_eval(tiny_peg_run: Path, tmp_path: Path) -> None:
+    """The Table I baseline: a toy RFM with ``wrench_token`` (stage 0) adapted in stage 1, evaluated
+    alone; the eval feeds it the measured wrench (the toy raises on a batch without one), and
+    ``fp2 report`` names the row ``force_aware_rfm``."""
+    from fp2.bench.timing import single_thread
+    from fp2.config import config_to_dict
+    from fp2.evaluation.run_eval import evaluate
+    from fp2.training.loop import TrainConfig
+    from fp2.training.rfm_stages import AdaptConfig, adapt_backend, pretrain_toy
+    from fp2_adapters.toy.config import tiny_config
+
+    demos = [tiny_peg_run / "demos"]
+    few = TrainConfig(steps=2, batch_size=4)
+    with single_thread():
+        toy = {**config_to_dict(tiny_config()), "wrench_token": True}
+        pretrain_toy(demos, tmp_path / "s0", config=few, toy_overrides=toy, show_progress=False)
+        adapt = AdaptConfig(lora_rank=2, train=few)
+        adapt_backend("toy", tmp_path / "s0", demos, tmp_path / "s1", config=adapt, show_progress=False)
+    run = RunLayout(adapted=str(tmp_path / "s1"), datasets=tuple(map(str, demos)))
+    spec = EvalSpec("insert_peg", run, "foundation", image_size=16, overrides=("episode_steps=40",))
+    evaluate(spec, 1, 100_000, tmp_path / "eval", workers=1)
+    row = json.loads(build_tables([tmp_path / "eval"], ["1"])["table1.json"])["rows"][0]
+    assert (row["backend"], row["method"], row["trials"]) == ("toy", "force_aware_rfm", 1)
