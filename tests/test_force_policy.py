@@ -301,13 +301,13 @@ def test_overfits_a_tiny_target_set(variant: str) -> None:
             loss.backward()
             opt.step()
             sched.step()
-        out = policy.predict(x)
+        out = policy.eval().predict(x)  # eval: a_F is sampled (its denoising steps)
     _, m = force_policy_loss(out, t, cfg)
     assert m["mask_acc"] == 1.0
     assert float(geodesic_angle_deg(out.frame, t.frame).max()) < 2.0
     assert m["wrench_err_n"] < 1.0 and m["wrench_err_nm"] < 0.1
     if cfg.has_regen:
-        assert m["loss_regen"] < 0.01, m
+        assert m["regen_l1"] < 0.05, m
 
 
 # --- checkpoints -----------------------------------------------------------------------------------
@@ -375,4 +375,63 @@ def test_bench_reports_both_heads_and_every_variant() -> None:
     for key in ("force_policy_ms", "force_policy_regen_ms"):
         assert 0 < res[key]["median"] <= res[key]["p99"]
     assert set(res["force_policy_variant_ms"]) == set(FORCE_POLICY_VARIANTS)
+    ratio = res["force_policy_regen_ms"]["median"] / res["force_policy_ms"]["median"]
+    assert res["force_policy_regen_over_fp2"] == pytest.approx(ratio, abs=0.01)
     assert all(v > 0 and math.isfinite(v) for v in res["force_policy_variant_tick_ms"].values())
+
+
+# --- a_F: the iterative denoising (flow-matching) head --------------------------------------------
+
+
+def test_regen_head_samples_k_denoising_steps_into_a_pose_chunk() -> None:
+    cfg = tiny_config("fp2+regen", regen_horizon=5, regen_denoise_steps=7)
+    policy = build("fp2+regen", regen_horizon=5, regen_denoise_steps=7).eval()
+    assert policy.regen_head is not None
+    calls = []
+    policy.regen_head.velocity.register_forward_hook(lambda *_: calls.append(1))
+    x = fake_inputs(cfg, 3, generator=gen(2))
+    out = policy.predict(x)
+    assert len(calls) == 7  # one velocity evaluation per denoising step
+    chunk = out.regen_actions
+    assert chunk.shape == (3, 5, 8) and torch.isfinite(chunk).all()
+    torch.testing.assert_close(chunk[..., 3:7].norm(dim=-1), torch.ones(3, 5))
+    assert torch.equal(chunk, policy.predict(x).regen_actions)  # sampling starts at x_0 = 0: deterministic
+    with pytest.raises(ForcePolicyCapabilityError, match="eval mode only"):
+        _ = policy.train()(x).regen_actions  # training pays for the flow loss, not K steps
+
+
+def test_regen_head_normalised_space_round_trips_and_aligns_quaternion_sign() -> None:
+    head = build("fp2+regen", regen_horizon=4).regen_head
+    assert head is not None
+    x = fake_inputs(tiny_config("fp2+regen", regen_horizon=4), 2, generator=gen(3))
+    current = x.proprio_hist[:, -1]
+    chunk = torch.cat((current[:, None, 0:3] + 0.01, -current[:, None, 3:7], current[:, None, 7:8]), -1)
+    chunk = chunk.expand(2, 4, 8)
+    z = head.normalise(chunk, current)
+    assert (z[..., 3:7] * current[:, None, 3:7]).sum(-1).min() > 0  # −q flipped to the current's side
+    back = head.denormalise(z, current)
+    torch.testing.assert_close(back[..., 0:3], chunk[..., 0:3])
+    torch.testing.assert_close(back[..., 3:7], -chunk[..., 3:7])  # the same rotation
+
+
+def test_regen_flow_matching_loss_decreases_when_training() -> None:
+    cfg = tiny_config("z_only+regen", regen_horizon=4, regen_hidden=64)
+    torch.manual_seed(0)
+    policy = build("z_only+regen", regen_horizon=4, regen_hidden=64)
+    x = fake_inputs(cfg, 16, generator=gen(6))
+    target = random_targets(cfg, x, 16, gen(7)).regen_actions
+    opt = torch.optim.Adam(policy.parameters(), lr=3e-3)
+
+    def flow_loss() -> float:  # the same noise and times each time: a fair before / after
+        torch.manual_seed(8)
+        with torch.no_grad():
+            return float(policy(x).regen_flow_loss(target))
+
+    before = flow_loss()
+    with single_thread():
+        for _ in range(300):
+            loss = policy(x).regen_flow_loss(target)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    assert flow_loss() < 0.5 * before

@@ -1,7 +1,8 @@
 """π_F latency: batch 1, one CPU thread, ``predict`` (inference mode) on fresh-initialised weights.
 
-``fp2`` and ``fp2+regen`` are timed in the same run, interleaved in rounds so that load from other
-processes hits both alike. Every Table II variant is timed too:
+``fp2`` and ``fp2+regen`` (whose a_F head samples ``regen_denoise_steps`` denoising steps) are timed in
+the same run, interleaved in rounds so that load from other processes hits both alike, and their ratio
+of medians is reported. Every Table II variant is timed too:
 
 - ``force_policy_variant_ms``: one full inference from raw inputs (the paper's latency column); the
   pooled-context variants read π0-sized inputs (816 prefix tokens of D = 2048; a 50 × 1024 latent).
@@ -57,9 +58,12 @@ def run(quick: bool = False) -> dict[str, Any]:
             full, tick = _calls(name)
             full_ms[name] = summarize_ms(time_call(full, iters=iters, warmup=warmup))["median"]
             tick_ms[name] = summarize_ms(time_call(tick, iters=iters, warmup=warmup))["median"]
+    main_ms, regen_ms = summarize_ms(main_s), summarize_ms(regen_s)
     return {
-        "force_policy_ms": summarize_ms(main_s),
-        "force_policy_regen_ms": summarize_ms(regen_s),
+        "force_policy_ms": main_ms,
+        "force_policy_regen_ms": regen_ms,
+        # Table II's latency comparison (the paper: 13.03 / 4.48 ms = 2.9×), from the interleaved rounds
+        "force_policy_regen_over_fp2": round(regen_ms["median"] / main_ms["median"], 2),
         "force_policy_variant_ms": full_ms,
         "force_policy_variant_tick_ms": tick_ms,
     }

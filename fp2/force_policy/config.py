@@ -32,7 +32,8 @@ DEFAULT_REGEN_HORIZON = 16
 
 
 _POSITIVE_INTS = (
-    "z_dim", "context_dim", "context_width", "history_steps", "regen_hidden", "image_feature_dim",
+    "z_dim", "context_dim", "context_width", "history_steps", "regen_hidden", "regen_denoise_steps",
+    "image_feature_dim",
 )  # fmt: skip
 
 
@@ -80,6 +81,8 @@ class ForcePolicyConfig:
     history_steps: int = 25
     hidden_sizes: tuple[int, ...] = (256, 256)
     regen_hidden: int = 256
+    regen_denoise_steps: int = 10
+    """Euler steps of a_F's flow-matching sampler (:mod:`fp2.force_policy.regen`) per inference."""
     image_size: tuple[int, int] = (64, 64)
     image_channels: tuple[int, ...] = (16, 32, 64)
     image_feature_dim: int = 64

@@ -14,8 +14,10 @@ Choices (the paper says "L1 on Σ and Ŵ, BCE on S"; where it is silent):
 - **S**: BCE with logits per axis.
 - **Σ (S ⊙ Ŵ)**: L1 on the commanded wrench rotated into the TCP frame (S as probabilities), normalised
   like Ŵ — what the robot actually applies, so Σ and Ŵ errors cannot compound unseen.
-- **a_F** (regen variants): L1 on position offsets in units of ``regen_position_scale_m``, on the
-  quaternion after aligning its sign with the target (q and −q are one rotation), and on the gripper.
+- **a_F** (regen variants): the denoising head's flow-matching loss (:mod:`fp2.force_policy.regen`);
+  where a_F was sampled (eval mode) the metric ``regen_l1`` is the L1 of the sampled chunk: position
+  offsets in units of ``regen_position_scale_m``, the quaternion after aligning its sign with the
+  target (q and −q are one rotation), and the gripper.
 """
 
 from __future__ import annotations
@@ -114,9 +116,13 @@ def force_policy_loss(
     metrics: dict[str, float] = {}
     if config.has_regen:
         assert targets.regen_actions is not None  # checked above
-        loss_regen = regen_l1(output.regen_actions, targets.regen_actions, config.regen_position_scale_m)
+        loss_regen = output.regen_flow_loss(targets.regen_actions)
         loss = loss + w.regen * loss_regen
         metrics["loss_regen"] = float(loss_regen.detach())
+        if output.has_regen:
+            with torch.no_grad():
+                l1 = regen_l1(output.regen_actions, targets.regen_actions, config.regen_position_scale_m)
+            metrics["regen_l1"] = float(l1)
 
     with torch.no_grad():
         pred_mask = output.mask_logits > 0

@@ -2,13 +2,14 @@
 
 One forward is a handful of ops on purpose (batch-1, one CPU thread, every 20 ms): normalise and
 flatten the window, one concat, an MLP trunk, one fused head ``(6 + 6 + 6)`` and Gram–Schmidt.
-The ``+regen`` variants add a second head that re-generates a TCP pose chunk ``a_F`` (ablation only).
+The ``+regen`` variants add an iterative denoising head that re-generates a TCP pose chunk ``a_F``
+(:mod:`fp2.force_policy.regen`; ablation and the Force-Policy-like baseline only).
 """
 
 from __future__ import annotations
 
 import itertools
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import torch
@@ -19,6 +20,7 @@ from fp2.errors import FP2Error
 from fp2.force_policy.config import ForcePolicyConfig
 from fp2.force_policy.encoders import WristImageEncoder, build_context_encoder
 from fp2.force_policy.normalization import NormalizationStats, proprio_features
+from fp2.force_policy.regen import RegenDenoiser
 from fp2.force_policy.rotation import rot6d_to_matrix
 
 _HEAD_DIM = 18  # rot6d (6) | mask logits (6) | normalised wrench (6)
@@ -74,6 +76,7 @@ class ForcePolicyOutput:
     wrench_norm: torch.Tensor
     wrench_scale: torch.Tensor = field(repr=False)
     _regen_actions: torch.Tensor | None = field(default=None, repr=False)
+    _regen_flow: Callable[[torch.Tensor], torch.Tensor] | None = field(default=None, repr=False)
 
     def desired_wrench(self) -> torch.Tensor:
         """``(B, 6)`` Ŵ in Σ, N and Nm."""
@@ -85,14 +88,26 @@ class ForcePolicyOutput:
 
     @property
     def has_regen(self) -> bool:
+        """a_F was sampled (a ``+regen`` variant in eval mode)."""
         return self._regen_actions is not None
 
     @property
     def regen_actions(self) -> torch.Tensor:
         """``(B, K, 8)`` re-generated TCP pose chunk a_F (x, y, z, qw, qx, qy, qz, gripper), base frame."""
         if self._regen_actions is None:
-            raise ForcePolicyCapabilityError("this force-policy variant has no action re-generation head")
+            why = (
+                "sampled in eval mode only (policy.eval())"
+                if self._regen_flow
+                else "not produced by this variant"
+            )
+            raise ForcePolicyCapabilityError(f"a_F (action re-generation): {why}")
         return self._regen_actions
+
+    def regen_flow_loss(self, target: torch.Tensor) -> torch.Tensor:
+        """The a_F head's flow-matching loss against the target chunk ``(B, K, 8)`` (base frame)."""
+        if self._regen_flow is None:
+            raise ForcePolicyCapabilityError("this force-policy variant has no action re-generation head")
+        return self._regen_flow(target)
 
 
 def _mlp(in_dim: int, hidden: tuple[int, ...]) -> nn.Sequential:
@@ -125,13 +140,10 @@ class ForcePolicy(nn.Module):
             self.head.weight.mul_(0.1)
             self.head.bias.zero_()
             self.head.bias[0:6] = torch.tensor(_IDENTITY_6D)
-        self.regen_head: nn.Sequential | None = None
+        self.regen_head: RegenDenoiser | None = None
         if cfg.has_regen:
-            self.regen_head = nn.Sequential(
-                nn.Linear(cfg.hidden_sizes[-1], cfg.regen_hidden),
-                nn.SiLU(),
-                nn.Linear(cfg.regen_hidden, cfg.regen_horizon * 8),
-            )
+            self.regen_head = RegenDenoiser(cfg.hidden_sizes[-1], cfg.regen_horizon, cfg.regen_hidden,
+                                            cfg.regen_denoise_steps, cfg.regen_position_scale_m)  # fmt: skip
         scale = [cfg.force_scale_n] * 3 + [cfg.torque_scale_nm] * 3
         self.register_buffer("wrench_scale", torch.tensor(scale), persistent=False)
         # Stats live outside model.safetensors (non-persistent) and go to stats.safetensors instead.
@@ -192,9 +204,12 @@ class ForcePolicy(nn.Module):
         h = self.trunk(torch.cat(parts, dim=-1) if len(parts) > 1 else parts[0])
         out = self.head(h)
         rot6d = out[:, 0:6]
-        regen = None
+        regen, flow = None, None
         if self.regen_head is not None:
-            regen = self._regen(self.regen_head(h), inputs.proprio_hist[:, -1])
+            head, current = self.regen_head, inputs.proprio_hist[:, -1]
+            # K denoising steps only where a_F is used (eval); training needs the flow loss alone.
+            regen = None if self.training else head.sample(h, current)
+            flow = lambda target: head.flow_loss(h, current, target)  # noqa: E731
         return ForcePolicyOutput(
             frame_6d=rot6d,
             frame=rot6d_to_matrix(rot6d),
@@ -202,14 +217,8 @@ class ForcePolicy(nn.Module):
             wrench_norm=out[:, 12:18],
             wrench_scale=self.wrench_scale,
             _regen_actions=regen,
+            _regen_flow=flow,
         )
-
-    def _regen(self, raw: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
-        """``raw (B, K*8)`` → absolute poses: current position + scale · offset, unit quaternion, gripper."""
-        raw = raw.view(raw.shape[0], self.config.regen_horizon, 8)
-        pos = current[:, None, 0:3] + self.config.regen_position_scale_m * raw[..., 0:3]
-        quat = F.normalize(raw[..., 3:7], dim=-1, eps=1e-8)
-        return torch.cat((pos, quat, raw[..., 7:8]), dim=-1)
 
     @torch.inference_mode()
     def predict(self, inputs: ForcePolicyInputs) -> ForcePolicyOutput:
