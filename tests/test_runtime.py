@@ -126,7 +126,7 @@ def make_stack(
             [0.0, 0.0, PUSH_N / policy.config.force_scale_n, 0.0, 0.0, 0.0]
         )
         if policy.regen_head is not None:
-            last = policy.regen_head[-1]
+            last = policy.regen_head.velocity[-1]  # a constant velocity: K Euler steps from 0 land on it
             last.weight.zero_()
             raw = torch.zeros(policy.config.regen_horizon, 8)
             raw[:, 0] = 0.1  # +5 mm along x from the current pose (regen_position_scale_m = 0.05)
