@@ -224,3 +224,46 @@ def test_force_aware_rfm_runs_through_pretrain_adapt_and_eval(tiny_peg_run: Path
     evaluate(spec, 1, 100_000, tmp_path / "eval", workers=1)
     row = json.loads(build_tables([tmp_path / "eval"], ["1"])["table1.json"])["rows"][0]
     assert (row["backend"], row["method"], row["trials"]) == ("toy", "force_aware_rfm", 1)
+
+
+# --- scripts/tables.sh: the commands it runs, and its refusals (the tiny run itself takes minutes) -----
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "tables.sh"
+
+
+def _script(*args: str):
+    import subprocess
+
+    return subprocess.run(["bash", str(SCRIPT), *args], capture_output=True, text=True, timeout=120)
+
+
+def test_tables_script_lists_the_commands_of_each_table(tmp_path: Path) -> None:
+    from fp2.force_policy.config import FORCE_POLICY_VARIANTS
+    from fp2_plugins.mujoco.tasks import task_variants
+
+    one = _script("--which", "1", "--out", str(tmp_path / "t"), "--dry-run")
+    assert one.returncode == 0, one.stderr
+    evals = [line for line in one.stderr.splitlines() if " eval " in line]
+    assert len(evals) == 4 * (2 * 3 + 1)  # 4 tasks × (toy, oracle) × 3 methods + the toy's force-aware RFM
+    aware = [e for e in evals if "force_aware_rfm" in e]
+    assert len(aware) == 4 and all("--no-fp2" in e and "s1_wrench" in e for e in aware)
+    assert sum("--set wrench_token=true" in line for line in one.stderr.splitlines()) == 1
+    assert all("--regen" in e and "fp2_wrist+regen" in e for e in evals if "force_policy_like" in e)
+    assert all("--trials 25" in e for e in evals)
+    assert one.stderr.splitlines()[-1].split()[2:4] == ["report", "--which"]
+    two = _script("--which", "2", "--quick", "--out", str(tmp_path / "t"), "--dry-run")
+    evals = [line for line in two.stderr.splitlines() if " eval " in line]
+    assert len(evals) == len(FORCE_POLICY_VARIANTS) * (1 + len(task_variants("flip_box")))
+    assert all(("--regen" in e) == ("+regen" in e) for e in evals)  # a +regen π_F drives the motion
+    assert sum("--variant color" in e for e in evals) == len(FORCE_POLICY_VARIANTS)
+    assert not (tmp_path / "t").exists()  # a dry run writes nothing
+
+
+def test_tables_script_refuses_bad_arguments_and_an_existing_table(tmp_path: Path) -> None:
+    bad = _script("--which", "3", "--out", str(tmp_path))
+    assert bad.returncode == 2 and "--which: expected 1 or 2" in bad.stderr
+    assert "--out DIR is required" in _script("--which", "1").stderr
+    (tmp_path / "table2.json").write_text("{}")
+    kept = _script("--which", "2", "--out", str(tmp_path), "--dry-run")
+    assert kept.returncode == 2 and "already exists; pass --overwrite" in kept.stderr
+    assert _script("--which", "2", "--out", str(tmp_path), "--dry-run", "--overwrite").returncode == 0
