@@ -293,7 +293,7 @@ def score_metric(task: str) -> str:
 def eval_record(spec: EvalSpec, trials: int, seed: int) -> dict[str, Any]:
     """What ran, beside the metrics in ``metrics.json`` (``fp2 report`` builds the paper's tables from it):
     task, its score (SR or CR), test-world seeds, held-out ``variant`` (None: the seen object), the eval
-    ``method``, the π_F variant (None for the foundation alone), the stage-1 backend and whether it reads
+    ``method``, the trained π_F variant that ran (None without one), the stage-1 backend and whether it reads
     the wrench (None: a stage-1 output written before fp2 recorded it)."""
     from fp2.training.rfm_stages import read_adapted_header
 
@@ -305,7 +305,7 @@ def eval_record(spec: EvalSpec, trials: int, seed: int) -> dict[str, Any]:
         "trials": trials,
         "variant": spec.variant,
         "eval_method": spec.method,
-        "policy_variant": None if spec.method == "foundation" else spec.policy_variant,
+        "policy_variant": spec.policy_variant if spec.method in ("fp2", "regen") else None,  # a trained π_F
         "backend": header["backend"],
         "rfm_reads_wrench": header.get("reads_wrench"),
     }
