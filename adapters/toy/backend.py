@@ -62,6 +62,7 @@ class ToyBackend(ConfigBackend):
             action_period_s=c.action_period_s,
             lora_targets=LORA_TARGET_MODULES,
             cameras=tuple(c.cameras),
+            reads_wrench=c.wrench_token,
         )
 
     @property
