@@ -39,30 +39,42 @@ class _SpyRobot(TaskEnvRobot):
         super().send(command)
 
 
-@pytest.mark.parametrize("execute", [True, False])
-def test_the_regulator_answers_every_step_and_is_sent_only_when_executing(execute: bool) -> None:
+def test_the_regulator_answers_once_per_step_and_never_alters_the_command() -> None:
     env = make_task_env("insert_peg", render_images=False, image_size=16)
     spy = _SpyRobot(env)
     steps: list[RegulatedStep] = []
-    robot = RegulatedRobot(spy, execute=execute, on_step=steps.append)
+    robot = RegulatedRobot(spy, on_step=steps.append)
+    answers = []
     try:
         state = robot.reset(seed=3)
         down = np.array(state.tcp_pose, dtype=np.float64)
         down[2] -= 0.08  # a reference into the hole's rim: the regulator switches to force mode on contact
         for _ in range(60):
+            robot.read_state()
+            answers.append(robot.regulator_command())
             robot.send(RobotCommand(pose_ref=down, gripper=1.0))
     finally:
         robot.close()
     assert len(steps) == len(spy.sent) == 60
-    pushed = [s for s in steps if s.regulation.selection.any()]
-    assert pushed, "the regulator never selected a force axis on contact"
-    for step, sent in zip(steps, spy.sent, strict=True):
-        assert np.array_equal(step.command.pose_ref, down) and np.array_equal(sent.pose_ref, down)
-        if execute:
-            assert np.array_equal(sent.selection, step.regulation.selection)
-            assert np.array_equal(sent.wrench_des, step.regulation.wrench)
-        else:
-            assert sent.selection is None or not np.any(sent.selection)
+    assert any(s.regulation.selection.any() for s in steps), "the regulator never selected a force axis"
+    for step, sent, answer in zip(steps, spy.sent, answers, strict=True):
+        assert sent is step.command and np.array_equal(sent.pose_ref, down) and not np.any(sent.selection)
+        assert np.array_equal(answer.selection, step.regulation.selection)
+        assert np.array_equal(answer.wrench_des, step.regulation.wrench)
+
+
+def test_regulator_mode_needs_a_robot_with_a_regulator() -> None:
+    from dataclasses import replace
+
+    from fp2.config import ConfigError
+    from fp2.runtime import PolicyStack, RuntimeConfig, run_episode
+    from fp2_adapters.oracle.backend import OracleBackend
+
+    robot = TaskEnvRobot(make_task_env("insert_peg", render_images=False, image_size=16))
+    config = replace(RuntimeConfig(), mode="regulator", clock="sim")
+    with pytest.raises(ConfigError, match="regulator_command"):
+        run_episode(robot, PolicyStack(OracleBackend.create(tiny=True)), config, duration_s=0.1, seed=0)
+    robot.close()
 
 
 def test_a_task_without_a_regulator_is_refused() -> None:
@@ -71,7 +83,7 @@ def test_a_task_without_a_regulator_is_refused() -> None:
         period_s, law_ticks_per_period = 0.02, 20
 
     with pytest.raises(TypeError, match="no visible_world"):
-        RegulatedRobot(NoRegulator(), execute=True)
+        RegulatedRobot(NoRegulator())
 
 
 def test_eval_regulator_runs_the_rfm_with_the_regulator_in_place_of_pi_f(

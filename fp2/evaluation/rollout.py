@@ -29,7 +29,7 @@ METHOD_MODES: dict[str, str] = {
     "foundation": "foundation_only",
     "fp2": "fp2",
     "regen": "regen",
-    "regulator": "foundation_only",  # the RFM alone in the runtime; the sim regulator sets (Σ, S, Ŵ)
+    "regulator": "regulator",  # the RFM with the sim task's regulator in place of π_F (the runtime bound)
 }
 """Evaluation method → :class:`fp2.runtime.RuntimeConfig` mode."""
 WITHOUT_FP2 = ("foundation", "regulator")
@@ -111,7 +111,7 @@ def roll_out(
     if method == "regulator" or corrections is not None:
         from fp2_plugins.mujoco.regulated_robot import RegulatedRobot
 
-        robot = RegulatedRobot(robot, execute=method == "regulator", on_step=corrections)
+        robot = RegulatedRobot(robot, on_step=corrections)
     try:
         return run_episode(
             robot if frames is None else frames.wrap(robot),

@@ -11,10 +11,13 @@ from fp2.control.alignment import AlignmentConfig
 from fp2.control.safety import SafetyConfig
 from fp2.control.spline import SplineConfig
 
-ControlMode = Literal["fp2", "foundation_only", "regen"]
+ControlMode = Literal["fp2", "foundation_only", "regen", "regulator"]
 """``fp2``: RFM chunk as reference + π_F's (Σ, S, Ŵ). ``foundation_only``: the RFM alone, pure impedance
 (S = 0, Ŵ = 0; ψ and π_F are not run) — the "foundation policy alone" baseline. ``regen``: a Force-Policy-
-like baseline: π_F's re-generation head a_F replaces the RFM reference (π_F must be a ``+regen`` variant)."""
+like baseline: π_F's re-generation head a_F replaces the RFM reference (π_F must be a ``+regen`` variant).
+``regulator``: sim diagnostics — the RFM's reference with (Σ, S, Ŵ) from the robot's ``regulator_command()``
+(a sim task's feedback-only regulator, :mod:`fp2_plugins.mujoco.regulated_robot`) in place of π_F, through the
+same safety layer: the runtime bound of that RFM."""
 
 Clock = Literal["sim", "realtime"]
 """``sim``: deterministic sim time, simulated RFM latency. ``realtime``: wall clock, RFM in a thread."""
@@ -102,8 +105,10 @@ class RuntimeConfig:
     stop_when_done: bool = True
 
     def __post_init__(self) -> None:
-        if self.mode not in ("fp2", "foundation_only", "regen"):
-            raise ConfigError(f"RuntimeConfig.mode={self.mode!r}: expected fp2 | foundation_only | regen")
+        if self.mode not in ("fp2", "foundation_only", "regen", "regulator"):
+            raise ConfigError(
+                f"RuntimeConfig.mode={self.mode!r}: expected fp2 | foundation_only | regen | regulator"
+            )
         if self.clock not in ("sim", "realtime"):
             raise ConfigError(f"RuntimeConfig.clock={self.clock!r}: expected sim | realtime")
         if self.chunk_alignment not in ("dtw", "latency_drop"):

@@ -78,6 +78,11 @@ class RuntimeCore:
                 f"backend {stack.name!r} is privileged (sim diagnostics only) and needs a robot with "
                 f"privileged_observation(); {type(robot).__name__} has none"
             )
+        if config.mode == "regulator" and not callable(getattr(robot, "regulator_command", None)):
+            raise ConfigError(
+                f"mode 'regulator' needs a robot with regulator_command() (a sim task's feedback-only "
+                f"regulator, fp2_plugins.mujoco.regulated_robot); {type(robot).__name__} has none"
+            )
         self.robot = robot
         self.stack = stack
         self.config = config
@@ -164,7 +169,8 @@ class RuntimeCore:
     def run_request(self, request: RFMRequest) -> ContextResult:
         """The RFM + ψ computation of a request (raises on failure; the loops catch)."""
         self.faults.check_rfm(request.call)
-        return self.stack.infer_context(request.batch, need_context=self.uses_policy)
+        need = self.uses_policy and self.stack.force_policy is not None
+        return self.stack.infer_context(request.batch, need_context=need)
 
     def finish_request(
         self,
@@ -270,6 +276,14 @@ class RuntimeCore:
         """(command for the safety layer, regen chunk, status, π_F wall ms)."""
         if not self.uses_policy:
             return PolicyCommand(np.eye(3), np.zeros(6), np.zeros(6)), None, "off", float("nan")
+        if self.config.mode == "regulator":  # sim diagnostics: the task's regulator in place of π_F
+            t0 = time.perf_counter()
+            try:
+                cmd = self.robot.regulator_command()  # type: ignore[attr-defined]
+            except Exception as e:  # like π_F: never crash the loop, the safety layer degrades to S = 0
+                self.log.event(step, now_s, "runtime", "policy_error", f"{type(e).__name__}: {e}")
+                return None, None, "error", (time.perf_counter() - t0) * 1e3
+            return cmd, None, "ok", (time.perf_counter() - t0) * 1e3
         if self.context is None:
             return PolicyCommand(np.eye(3), np.zeros(6), np.zeros(6)), None, "no_context", float("nan")
         t0 = time.perf_counter()

@@ -116,7 +116,7 @@ class PolicyStack:
 
     def check_mode(self, mode: ControlMode, history_steps: int) -> None:
         """Raise ConfigError when the stack cannot run ``mode`` with ``history_steps``-long windows."""
-        if mode == "foundation_only":
+        if mode in ("foundation_only", "regulator"):  # the RFM alone; a regulator, not π_F, may set (Σ, S, Ŵ)
             return
         fp = self.force_policy
         if fp is None:
