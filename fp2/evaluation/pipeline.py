@@ -3,12 +3,13 @@
 Each stage writes into ``<out>/`` and is skipped when its output already exists, so an interrupted
 pipeline continues where it stopped (the training stages also resume mid-stage).
 
-After stage 3, ``correction_rounds`` DAgger rounds (sim only, :mod:`fp2_plugins.mujoco.corrections`): the
-current stack runs ``correction_episodes`` episodes in training worlds, the task's feedback-only regulator
+After stage 3, ``correction_rounds`` DAgger rounds (default 1, none with ``--quick``; sim only,
+:mod:`fp2_plugins.mujoco.corrections`): the current stack runs ``correction_episodes`` episodes in training
+worlds, the task's feedback-only regulator
 labels every state it reached, and ψ and π_F are trained again on the demos plus all corrections so far
 (``s2_compressor_r<k>``, ``s3_force_policy_r<k>``; ``run.json`` points at the last round). The evaluation
 scores, on the same test worlds: the foundation policy alone (S = 0), FP2, FP2 from the demos alone (the
-paper's recipe; when there were correction rounds, not with ``--quick``) and the **regulation bound
+paper's recipe; when there were correction rounds) and the **regulation bound
 through the runtime** (``fp2 eval --regulator``: the same RFM with the regulator in place of π_F — the
 ceiling FP2 is measured against).
 
@@ -65,11 +66,13 @@ class PipelineConfig:
 
     @classmethod
     def quick(cls, task: str, **kw: Any) -> PipelineConfig:
-        """20 demos, short stages, 10 correction episodes, 20 trials; the toy starts from the shipped
-        foundation."""
+        """20 demos, short stages, no correction round, 20 trials; the toy starts from the shipped foundation.
+
+        No corrections: they relabel the states a stack reaches, and the quick toy misses the hole in a
+        third of the worlds — one round of 10 episodes left insert_peg at 0.40 vs 0.40 (docs/results.md)
+        while adding minutes; ``--set correction_rounds=1`` turns it on."""
         base = cls(task, demo_episodes=20, other_task_episodes=0, pretrain_steps=400, adapt_steps=250,
-                   compressor_steps=300, policy_steps=800, eval_trials=20, correction_episodes=10,
-                   evaluate_demos_only=False)  # fmt: skip
+                   compressor_steps=300, policy_steps=800, eval_trials=20, correction_rounds=0)  # fmt: skip
         if kw.get("backend", "toy") == "toy" and "base" not in kw:
             from fp2_adapters.toy.foundation import foundation_dir
 
