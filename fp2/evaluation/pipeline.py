@@ -5,13 +5,12 @@ pipeline continues where it stopped (the training stages also resume mid-stage).
 
 After stage 3, ``correction_rounds`` DAgger rounds (default 1, none with ``--quick``; sim only,
 :mod:`fp2_plugins.mujoco.corrections`): the current stack runs ``correction_episodes`` episodes in training
-worlds, the task's feedback-only regulator
-labels every state it reached, and ψ and π_F are trained again on the demos plus all corrections so far
-(``s2_compressor_r<k>``, ``s3_force_policy_r<k>``; ``run.json`` points at the last round). The evaluation
-scores, on the same test worlds: the foundation policy alone (S = 0), FP2, FP2 from the demos alone (the
-paper's recipe; when there were correction rounds) and the **regulation bound
-through the runtime** (``fp2 eval --regulator``: the same RFM with the regulator in place of π_F — the
-ceiling FP2 is measured against).
+worlds, the task's feedback-only regulator labels every state it reached, and ψ and π_F are trained again on
+the demos plus all corrections so far (``s2_compressor_r<k>``, ``s3_force_policy_r<k>``; ``run.json`` points
+at the last round). The evaluation scores, on the same test worlds: the foundation policy alone (S = 0),
+FP2, FP2 from the demos alone (the paper's recipe; when there were correction rounds) and the **regulation
+bound through the runtime** (``fp2 eval --regulator``: the same RFM with the regulator in place of π_F —
+the ceiling FP2 is measured against).
 
 The full pipeline pre-trains the toy from scratch (stage 0, multi-task); ``--quick`` starts at stage 1 from
 the shipped toy foundation (:mod:`fp2_adapters.toy.foundation`), as a π0.5 user starts from base weights.
