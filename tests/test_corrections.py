@@ -154,6 +154,7 @@ def test_corrections_record_regulator_labels_that_stages_2_and_3_train_on(
 
 
 def test_pipeline_runs_a_correction_round_and_scores_the_bound(tmp_path: Path) -> None:
+    from fp2.datasets import load_episode_arrays
     from fp2.evaluation.pipeline import PipelineConfig, run_pipeline
 
     cfg = PipelineConfig(
@@ -167,6 +168,7 @@ def test_pipeline_runs_a_correction_round_and_scores_the_bound(tmp_path: Path) -
         workers=1,
         correction_episodes=1,
         evaluate_demos_only=False,  # one eval fewer: the round-0 π_F is scored as "fp2" is
+        rollout_overrides=(SHORT,),  # 40-step evaluation and correction episodes: the wiring, not the scores
     )
     out = tmp_path / "run"
     report = run_pipeline(cfg, out, log=lambda message: None)
@@ -179,9 +181,6 @@ def test_pipeline_runs_a_correction_round_and_scores_the_bound(tmp_path: Path) -
     }
     stage3 = json.loads((out / "s3_force_policy_r1" / "fp2" / "report.json").read_text())
     assert [Path(p).name for p in stage3["datasets"]] == ["insert_peg", "round1"]
-    assert sorted(p.name for p in (out / "eval").iterdir()) == [
-        "foundation",
-        "fp2",
-        "fp2_demos_only",
-        "regulator",
-    ]
+    assert sorted(p.name for p in (out / "eval").iterdir()) == ["foundation", "fp2", "regulator"]
+    corrections = load_episode_arrays(out / "corrections" / "round1", keys=("observation.wrench",))
+    assert [len(e["observation.wrench"]) for e in corrections] == [40]

@@ -59,6 +59,8 @@ class PipelineConfig:
     correction_seed: int = 50_000  # round k uses seeds correction_seed + (k − 1) · correction_episodes + i
     evaluate_demos_only: bool = True  # with correction rounds: also score the round-0 π_F
     evaluate_bound: bool = True  # also score the regulator in place of π_F (the runtime bound)
+    # task k=v overrides of the evaluation and correction rollouts (not of the demos), e.g. a shorter episode
+    rollout_overrides: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         require_range(self, correction_rounds=(0, None), correction_episodes=(1, None))
@@ -171,7 +173,8 @@ def _run_pipeline(config: PipelineConfig, out: Path, log: Any) -> dict[str, Any]
         edir = out / "eval" / name
         if not _done(edir, "metrics.json"):
             log(f"[pipeline] eval: {name} × {config.eval_trials}")
-            spec = EvalSpec(config.task, layout, method, policy_variant=variant, image_size=config.image_size)
+            spec = EvalSpec(config.task, layout, method, policy_variant=variant, image_size=config.image_size,
+                            overrides=config.rollout_overrides)  # fmt: skip
             evaluate(spec, config.eval_trials, config.eval_seed, edir, workers=config.workers)
         metrics = json.loads((edir / "metrics.json").read_text())["methods"]
         results[name] = next(iter(metrics.values()))
@@ -228,6 +231,7 @@ def _correction_rounds(
                 cdir,
                 seed=seed,
                 image_size=config.image_size,
+                overrides=config.rollout_overrides,
                 workers=config.workers,
                 overwrite=True,  # a round interrupted before its labels: recorded again
             )
