@@ -147,15 +147,9 @@ def _run_pipeline(config: PipelineConfig, out: Path, log: Any) -> dict[str, Any]
         # privileged oracle trains nothing and is built at its default size.
         tiny = base is None and config.backend != "oracle"
         adapt_backend(config.backend, base, task_demos, out / "s1_adapt", config=cfg, tiny=tiny)
-    if not _done(out / "s2_compressor", "report.json"):
-        log("[pipeline] stage 2: compressor")
-        cfg = CompressorStageConfig(train=TrainConfig(steps=config.compressor_steps, batch_size=32, lr=1e-3))
-        train_compressor_stage(out / "s1_adapt", task_demos, out / "s2_compressor", config=cfg)
     variant = config.policy_variant
     pdir = out / f"s3_force_policy/{variant}"
-    if not _done(pdir, "report.json"):
-        log(f"[pipeline] stage 3: force policy ({variant})")
-        _train_psi_and_pi(config, out / "s1_adapt", task_demos, out / "s2_compressor", pdir, psi=False)
+    _train_psi_and_pi(config, out / "s1_adapt", task_demos, out / "s2_compressor", pdir, log)
     rounds = _correction_rounds(config, out, task_demos, log)
     layouts = {"fp2": load_run(out)}
     if config.correction_rounds and config.evaluate_demos_only:
@@ -194,13 +188,15 @@ def _run_pipeline(config: PipelineConfig, out: Path, log: Any) -> dict[str, Any]
 
 
 def _train_psi_and_pi(
-    config: PipelineConfig, adapted: Path, datasets: list[Path], s2: Path, s3: Path, *, psi: bool = True
+    config: PipelineConfig, adapted: Path, datasets: list[Path], s2: Path, s3: Path, log: Any, what: str = ""
 ) -> None:
-    """Stage 2 into ``s2`` (when ``psi``) and stage 3 into ``s3``, both on ``datasets``."""
-    if psi and not _done(s2, "report.json"):
+    """Stage 2 into ``s2`` and stage 3 into ``s3``, both on ``datasets``, each unless already done."""
+    if not _done(s2, "report.json"):
+        log(f"[pipeline] stage 2: compressor{what}")
         cfg2 = CompressorStageConfig(train=TrainConfig(steps=config.compressor_steps, batch_size=32, lr=1e-3))
         train_compressor_stage(adapted, datasets, s2, config=cfg2)
     if not _done(s3, "report.json"):
+        log(f"[pipeline] stage 3: force policy ({config.policy_variant}){what}")
         cfg3 = ForcePolicyStageConfig(
             variant=config.policy_variant,
             train=TrainConfig(steps=config.policy_steps, batch_size=64, lr=1e-3),
@@ -240,7 +236,7 @@ def _correction_rounds(
                        "seeds": [info["seeds"][0], info["seeds"][-1]]})  # fmt: skip
         datasets.append(cdir)
         s2, s3 = out / f"s2_compressor_r{k}", out / f"s3_force_policy_r{k}/{variant}"
-        if not _done(s3, "report.json"):
-            log(f"[pipeline] stages 2–3 on demos + corrections (round {k})")
-            _train_psi_and_pi(config, out / "s1_adapt", datasets, s2, s3)
+        _train_psi_and_pi(
+            config, out / "s1_adapt", datasets, s2, s3, log, f" on demos + corrections (round {k})"
+        )
     return rounds

@@ -100,7 +100,7 @@ def record_corrections(
         "episodes": episodes,
         "seeds": seeds,
         "policy_variant": layout.force_policy(policy_variant)[0],
-        "run": _run_paths(layout),
+        "run": list(dict.fromkeys(layout.paths())),  # each artefact once (the demos may be listed twice)
         "success_rate": float(np.mean([r["success"] for r in rows])),
         "mean_score": float(np.mean([r["score"] for r in rows])),
         "episodes_detail": rows,
@@ -125,15 +125,21 @@ _WORKER: dict[str, Any] = {}
 
 
 def _init_worker(job: _Job) -> None:
+    # A start-up error is kept and raised by every episode, so it ends the recording at once; an
+    # initializer that raises would make the pool respawn the worker forever (as in fp2.evaluation.run_eval).
     import torch
 
     from fp2.evaluation.rollout import load_policy_stack
     from fp2.plugins import get_plugin_manager
 
     torch.set_num_threads(1)
+    _WORKER.clear()
     _WORKER["job"] = job
-    _WORKER["instruction"] = get_plugin_manager().task(job.task).instruction
-    _WORKER["stack"] = load_policy_stack(job.run, task=job.task, policy_variant=job.policy_variant)
+    try:
+        _WORKER["instruction"] = get_plugin_manager().task(job.task).instruction
+        _WORKER["stack"] = load_policy_stack(job.run, task=job.task, policy_variant=job.policy_variant)
+    except Exception as e:
+        _WORKER["error"] = e
 
 
 def _record_episode(seed: int) -> tuple[dict[str, Any], list[dict[str, Any]]]:
@@ -143,6 +149,8 @@ def _record_episode(seed: int) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     from fp2_plugins.mujoco.regulated_robot import RegulatedStep
     from fp2_plugins.mujoco.rollouts import twist_in_tcp_frame
 
+    if "error" in _WORKER:
+        raise _WORKER["error"]
     job: _Job = _WORKER["job"]
     frames: list[dict[str, Any]] = []
 
@@ -166,11 +174,6 @@ def _record_episode(seed: int) -> tuple[dict[str, Any], list[dict[str, Any]]]:
         "steps": len(log),
     }
     return row, frames
-
-
-def _run_paths(run: Any) -> list[str]:
-    paths = getattr(run, "paths", None)
-    return list(dict.fromkeys(str(p) for p in paths())) if callable(paths) else [str(run)]
 
 
 __all__ = ["CORRECTION_SEED", "record_corrections"]
