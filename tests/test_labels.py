@@ -368,7 +368,7 @@ def test_twist_from_pose_matches_an_analytic_screw_motion() -> None:
     np.testing.assert_array_equal(rec.mode[keep], demo.mode[keep])
 
 
-def _hand_labels(mask: np.ndarray, frame: np.ndarray) -> RecoveredLabels:
+def _hand_labels(mask: np.ndarray, frame: np.ndarray, wrench: np.ndarray | None = None) -> RecoveredLabels:
     n = len(mask)
     mode = np.where(mask.any(axis=1), int(M.SLIDING), int(M.FREE))
     return RecoveredLabels(
@@ -382,7 +382,7 @@ def _hand_labels(mask: np.ndarray, frame: np.ndarray) -> RecoveredLabels:
         frame_pre_lead=frame,
         frame_6d_pre_lead=frames_to_6d(frame),
         mask_pre_lead=mask,
-        wrench_pre_lead=np.zeros((n, 6)),
+        wrench_pre_lead=np.zeros((n, 6)) if wrench is None else wrench,
         lead=True,
     )
 
@@ -412,6 +412,22 @@ def test_label_agreement_definitions_on_hand_made_cases() -> None:
     assert flipped["normal_angle_deg_median"] == pytest.approx(180.0)
     with pytest.raises(LabelError, match=r"expert_mask: expected shape \(6, 6\)"):
         label_agreement(_hand_labels(rec_mask, rec_frame), exp_mask[:5], exp_frame_6d)
+    # Ŵ: the force each side asks for on its own force axes, compared in the TCP frame over the expert's
+    # contact steps. A zeroed push (Flip Box's old pivoting labels) is the whole push wrong.
+    exp_wrench = np.tile([0.0, 0.0, 6.0, 0.0, 0.0, 0.0], (6, 1))
+    same = np.tile([2.0, 0.0, 6.0, 0.0, 0.0, 0.0], (6, 1))  # x is a position axis of the slide: ignored
+    eye = np.tile(np.eye(3), (6, 1, 1))
+    exact = label_agreement(_hand_labels(exp_mask, eye, same), exp_mask, exp_frame_6d, exp_wrench)
+    assert exact["force_error_n_median"] == pytest.approx(0.0)
+    zeroed = label_agreement(
+        _hand_labels(exp_mask, eye, np.zeros((6, 6))), exp_mask, exp_frame_6d, exp_wrench
+    )
+    assert zeroed["force_error_n_median"] == pytest.approx(6.0)
+    tilted = label_agreement(
+        _hand_labels(exp_mask, np.tile(_rot_x(30), (6, 1, 1)), same), exp_mask, exp_frame_6d, exp_wrench
+    )
+    assert tilted["force_error_n_median"] == pytest.approx(2 * 6.0 * np.sin(np.radians(15.0)))
+    assert "force_error_n_median" not in out  # without the expert's wrench
 
 
 def _episode(demo: Demo, index: int, *, with_twist: bool = True) -> EpisodeArrays:
@@ -567,7 +583,10 @@ def _expert_episodes(task: str, seeds: range) -> list[EpisodeArrays]:
                 "observation.state": np.stack([r.observation["agent_pos"] for r in records]),
                 "observation.wrench": np.stack([r.observation["wrench"] for r in records]),
                 "observation.twist": np.stack([r.twist_tcp for r in records]),
-                **{k: np.stack([lab[k] for lab in labels]) for k in ("expert.mask", "expert.frame")},
+                **{
+                    k: np.stack([lab[k] for lab in labels])
+                    for k in ("expert.mask", "expert.frame", "expert.wrench")
+                },
             }
             episodes.append(EpisodeArrays(seed, arrays, task, 50.0))
     finally:
@@ -577,11 +596,21 @@ def _expert_episodes(task: str, seeds: range) -> list[EpisodeArrays]:
 
 # The acceptance target is ≤ 10° on every task; a task that cannot meet it yet gets a pinned entry here.
 NORMAL_ANGLE_LIMIT_DEG: dict[str, float] = {}
+# Median |f_expert − f_recovered| (N). Measured on seeds 300-309 (`fp2 labels --task T --episodes 10
+# --seed 300`): flip 1.30 ± 0.08 (3.1 while pivoting zeroed the push), EV 1.93 ± 0.23 (the latch gives
+# under a push the measurement does not see), peg 0.36 ± 0.06, wipe 0.29 ± 0.03.
+FORCE_ERROR_LIMIT_N: dict[str, float] = {
+    "flip_box": 2.0,
+    "insert_ev_charger": 3.5,
+    "insert_peg": 1.0,
+    "wipe_curve": 1.0,
+}
 
 
 @pytest.mark.parametrize("task", SIM_TASKS)
 def test_recovered_labels_agree_with_each_sim_expert(task: str) -> None:
-    """The acceptance numbers (mask agreement ≥ 0.85, median normal error ≤ 10° per task), held with a margin
+    """The acceptance numbers (mask agreement ≥ 0.85, median normal error ≤ 10° per task, the median force
+    error under each task's pinned limit), held with a margin
     of three standard errors of the per-episode values over 10 episodes: contact outcomes differ slightly
     between CPUs, so a figure pinned to a few seeds passes on one machine and fails on the next."""
     out = evaluate_against_expert(_expert_episodes(task, range(300, 310)), TASK_LABEL_CONFIGS[task])
@@ -589,6 +618,8 @@ def test_recovered_labels_agree_with_each_sim_expert(task: str) -> None:
     assert out["mask_agreement"] - 3 * out["mask_agreement_se"] >= 0.85, out
     limit = NORMAL_ANGLE_LIMIT_DEG.get(task, 10.0)
     assert out["normal_angle_deg_median"] + 3 * out["normal_angle_deg_median_se"] <= limit, out
+    force_limit = FORCE_ERROR_LIMIT_N[task]
+    assert out["force_error_n_median"] + 3 * out["force_error_n_median_se"] <= force_limit, out
 
 
 def test_pivot_normal_removes_drag_along_the_rotation_axis() -> None:

@@ -23,8 +23,10 @@ DT = 0.02  # 50 Hz
 Z_FORCE = np.array([0, 0, 1.0, 0, 0, 0])
 
 
-def reading(force=(0.0, 0.0, 0.0), torque=(0.0, 0.0, 0.0), quat=(1.0, 0.0, 0.0, 0.0)) -> SensorReading:
-    return SensorReading(np.r_[force, torque], np.array([0.4, 0.0, 0.3]), np.array(quat, dtype=float))
+def reading(
+    force=(0.0, 0.0, 0.0), torque=(0.0, 0.0, 0.0), quat=(1.0, 0.0, 0.0, 0.0), pos=(0.4, 0.0, 0.3)
+) -> SensorReading:
+    return SensorReading(np.r_[force, torque], np.array(pos, dtype=float), np.array(quat, dtype=float))
 
 
 def policy(prob=Z_FORCE, wrench=(0, 0, 10.0, 0, 0, 0), sigma=None) -> PolicyCommand:
@@ -142,27 +144,73 @@ def test_mask_needs_n_on_and_m_off_steps() -> None:
     assert off == [1, 1, 1, 1, 0]
 
 
-def test_contact_gate_approach_in_position_mode() -> None:
-    cfg = SafetyConfig(**NO_RAMP)
+def test_contact_gate_searches_with_bounded_force_and_travel() -> None:
+    """Before contact a force axis is a guarded search: Ŵ capped at search_force_n, and once the TCP has
+    moved search_travel_m along the searching axes the axis holds position until contact. A surface the
+    reference stops short of (Wipe Curve's lower-than-nominal worlds) is found this way."""
+    cfg = SafetyConfig(mask_on_steps=1, **NO_RAMP)
     clock = Clock(SafetyLayer(cfg))
-    for _ in range(10):  # approaching: π_F already asks for force, nothing touches yet
-        cmd, events = clock.step(policy(prob=[0, 0, 1.0, 0, 0, 0]), reading(force=(0, 0, 0.5)))
-        assert not cmd.selection.any() and not cmd.wrench_des.any()
-    assert "contact_gate" in kinds(events)
+    z = 0.3
+    clock.step(policy(prob=[0, 0, 1.0, 0, 0, 0]), reading(pos=(0.4, 0, z)))  # the rate limit's first step
+    for _ in range(5):  # π_F asks for 10 N on z in free space: searching with the capped force
+        z -= 0.002
+        cmd, events = clock.step(
+            policy(prob=[0, 0, 1.0, 0, 0, 0]), reading(force=(0, 0, 0.5), pos=(0.4, 0, z))
+        )
+        assert cmd.selection[2] == 1.0 and cmd.wrench_des[2] == pytest.approx(cfg.search_force_n)
+        assert "contact_gate" in kinds(events)
+    # sideways motion (position axes) is not search travel
+    cmd, _ = clock.step(policy(prob=[0, 0, 1.0, 0, 0, 0]), reading(pos=(0.45, 0.02, z)))
+    assert cmd.selection[2] == 1.0
+    while 0.3 - z < cfg.search_travel_m - 1e-9:  # the travel runs out: position mode ...
+        z -= 0.002
+        cmd, events = clock.step(policy(prob=[0, 0, 1.0, 0, 0, 0]), reading(pos=(0.4, 0, z)))
+    assert not cmd.selection.any() and not cmd.wrench_des.any() and "contact_gate" in kinds(events)
+    cmd, _ = clock.step(policy(prob=[0, 0, 1.0, 0, 0, 0]), reading(pos=(0.4, 0, 0.3)))
+    assert not cmd.selection.any()  # ... and stays there when the reference pulls the TCP back
     cmd, events = clock.step(policy(prob=[0, 0, 1.0, 0, 0, 0]), reading(force=(0, 0, 2.5)))
     assert cmd.selection[2] == 1.0 and cmd.wrench_des[2] == 10.0 and "contact_gate" not in kinds(events)
     # light touch between the two thresholds keeps contact; below the release threshold it ends after N steps
     for _ in range(30):
         assert clock.step(policy(), reading(force=(0, 0, 1.5)))[0].selection[2] == 1.0
-    sel = [
-        clock.step(policy(), reading(force=(0, 0, 0.2)))[0].selection[2]
-        for _ in range(cfg.contact_release_steps)
-    ]
-    assert sel == [1.0] * (cfg.contact_release_steps - 1) + [0.0]
+    out = [clock.step(policy(), reading(force=(0, 0, 0.2)))[0] for _ in range(cfg.contact_release_steps)]
+    assert [o.wrench_des[2] for o in out] == [10.0] * (cfg.contact_release_steps - 1) + [cfg.search_force_n]
+    # contact lost: a fresh search (full travel again) with the capped force
+    assert out[-1].selection[2] == 1.0
+    blocked = Clock(SafetyLayer(SafetyConfig(search_travel_m=0.0, **NO_RAMP)))
+    for _ in range(5):  # no search at all: force axes wait for contact in position mode
+        cmd, _ = blocked.step(policy(prob=[0, 0, 1.0, 0, 0, 0]), reading(force=(0, 0, 0.5)))
+        assert not cmd.selection.any() and not cmd.wrench_des.any()
     ungated = Clock(SafetyLayer(SafetyConfig(require_contact=False, **NO_RAMP)))
     for _ in range(3):
         cmd, _ = ungated.step(policy(), reading())
-    assert cmd.selection[2] == 1.0
+    assert cmd.selection[2] == 1.0 and cmd.wrench_des[2] == 10.0
+
+
+def test_contact_search_takes_over_where_the_reference_stops() -> None:
+    """With the reference given (the runtime gives it): while it leads the TCP towards the contact the
+    approach stays in position mode; once the TCP has caught up, the force axis searches on past it, and
+    after search_travel_m past it holds position until contact."""
+    cfg = SafetyConfig(mask_on_steps=1, **NO_RAMP)
+    layer = SafetyLayer(cfg)
+    layer.notify_context(0.0)
+    t, ask = 0.0, policy(prob=[0, 0, 1.0, 0, 0, 0], wrench=(0, 0, -10.0, 0, 0, 0))  # push along −z
+
+    def step(tcp_z: float, ref_z: float) -> SafeCommand:
+        nonlocal t
+        t += DT
+        layer.notify_context(t)
+        return layer.filter(ask, reading(pos=(0.4, 0, tcp_z)), t, reference_pos=np.array([0.4, 0, ref_z]))[0]
+
+    for k in range(10):  # the reference descends 2 mm per step, the TCP 10 mm behind it: position mode
+        assert not step(0.31 - 0.002 * k, 0.30 - 0.002 * k).selection.any()
+    ref_z = 0.28  # the reference has stopped short of the surface; the TCP catches up
+    assert not step(ref_z + 0.003, ref_z).selection.any()
+    assert step(ref_z + 0.0005, ref_z).wrench_des[2] == pytest.approx(-cfg.search_force_n)
+    for extra in np.arange(0.002, 0.03, 0.002):  # the search goes on past the reference, then stops
+        cmd = step(ref_z - extra, ref_z)
+        assert cmd.selection[2] == (1.0 if extra < cfg.search_travel_m - 1e-9 else 0.0), extra
+    assert not step(ref_z, ref_z).selection.any()  # spent: position mode until contact
 
 
 def test_watchdog_scales_then_trips_and_retreats() -> None:

@@ -14,9 +14,15 @@
    below ``mask_off_threshold`` for ``mask_off_steps``) so that a probability hovering near 0.5 cannot
    make an axis chatter;
 5. Ŵ is clamped per axis and by force / torque norm;
-6. contact gate: force axes stay in position mode until the measured force norm exceeds
-   ``contact_force_n`` (approach in position mode); contact ends after ``contact_release_steps`` below
-   ``contact_release_force_n``;
+6. contact gate: before contact (measured force norm below ``contact_force_n``; contact ends after
+   ``contact_release_steps`` below ``contact_release_force_n``) a force axis is a *guarded search*: Ŵ is
+   capped at ``search_force_n`` / ``search_torque_nm`` (the law already caps the search speed), and once
+   the TCP has gone ``search_travel_m`` along the searching axes past the motion reference (or, when the
+   caller gives no reference, since the search began) they go back to position mode until contact.
+   With the reference given, the axes stay in position mode while it still leads the TCP towards the
+   contact: the search only continues the motion where the reference stops short.
+   This is how a surface lower than the cameras placed it is found (the reference stops short, a force
+   axis goes on); ``search_travel_m = 0`` keeps every force axis in position mode until contact;
 7. measured-wrench watchdog: above the soft limit the commanded force (torque) is scaled down linearly,
    reaching 0 at the hard limit; above the hard limit those axes switch to position mode and the arm
    retreats along −Σz (Σz points into the contact) by ``retreat_distance_m`` — or holds its reference
@@ -80,6 +86,16 @@ class SafetyConfig:
     mask_on_steps: int = 3  # consecutive 50 Hz steps above the on-threshold before an axis turns force
     mask_off_steps: int = 5
     require_contact: bool = True
+    # Before contact a force axis only searches (see the module docstring, step 6): this far (m, along
+    # the searching axes, from where the search began) and with at most this much force / torque.
+    search_travel_m: float = 0.015
+    # With the reference given, the approach stays in position mode while the reference leads the TCP
+    # along the force axes; the search starts within search_start_lag_m of it (and gives the axis back to
+    # the reference if it leads by more than search_stop_lag_m again).
+    search_start_lag_m: float = 0.001
+    search_stop_lag_m: float = 0.005
+    search_force_n: float = 3.0
+    search_torque_nm: float = 0.3
     contact_force_n: float = 2.0
     contact_release_force_n: float = 1.0
     contact_release_steps: int = 10
@@ -116,6 +132,10 @@ class SafetyConfig:
             < 1
         ):
             raise ValueError("SafetyConfig: step counts must be >= 1")
+        if not (self.search_travel_m >= 0 and self.search_force_n >= 0 and self.search_torque_nm >= 0):
+            raise ValueError("SafetyConfig: expected search_travel_m, search_force_n, search_torque_nm >= 0")
+        if not 0 <= self.search_start_lag_m <= self.search_stop_lag_m:
+            raise ValueError("SafetyConfig: expected 0 <= search_start_lag_m <= search_stop_lag_m")
         if not 0 <= self.contact_release_force_n <= self.contact_force_n:
             raise ValueError("SafetyConfig: expected 0 <= contact_release_force_n <= contact_force_n")
         if not (0 < self.watchdog_soft_force_n < self.watchdog_hard_force_n):
@@ -242,6 +262,10 @@ class SafetyLayer:
         self._mask_count = np.zeros(6, dtype=np.int64)
         self._in_contact = False
         self._release_count = 0
+        self._search_from: np.ndarray | None = None  # TCP position (3,) where the current search began
+        self._reference_pos: np.ndarray | None = None  # this step's reference position (3,), if given
+        self._search_spent = False  # this search has used its travel: position mode until contact
+        self._searching = False  # the TCP has caught up with the reference: the force axes search on
         self._tripped = np.zeros(2, dtype=bool)  # force block, torque block
         self._trip_release = np.zeros(2, dtype=np.int64)
         self._retreat_dir = np.zeros(3)
@@ -278,17 +302,25 @@ class SafetyLayer:
         self._raised.add(condition)
 
     def filter(
-        self, policy_cmd: PolicyCommand | None, measured: Any, now_s: float
+        self,
+        policy_cmd: PolicyCommand | None,
+        measured: Any,
+        now_s: float,
+        reference_pos: Any = None,
     ) -> tuple[SafeCommand, list[SafetyEvent]]:
         """``(safe_cmd, events)`` for this step; ``policy_cmd=None`` means π_F produced nothing.
 
         ``measured`` is any object with ``wrench_base``, ``tcp_pos``, ``tcp_quat`` (:class:`SensorReading`,
-        :class:`fp2.control.law.ArmState`); ``now_s`` is the step's time (s, monotonic).
+        :class:`fp2.control.law.ArmState`); ``now_s`` is the step's time (s, monotonic);
+        ``reference_pos`` the (3,) base-frame position of the motion reference (m) the law tracks on the
+        position axes, or None: a contact search's travel is then measured beyond it (how far the force
+        axes took the TCP past where the reference is), else from where the search began.
         """
         self.step += 1
         events: list[SafetyEvent] = []
         self._raised = set()
         try:
+            self._reference_pos = _finite(reference_pos, (3,))
             cmd = self._filter(policy_cmd, measured, now_s, events)
         except Exception as e:  # the control loop must keep running; the event makes the bug visible
             logger.exception("safety: internal error; holding the last safe command as impedance")
@@ -378,7 +410,9 @@ class SafetyLayer:
 
         sel = self._debounce(prob, events, now_s)
         w = self._clamp(w_hat, events, now_s)
-        sel = self._contact_gate(sel, float(np.linalg.norm(wrench[:3])), events, now_s)
+        sel, w = self._contact_gate(
+            sel, w, float(np.linalg.norm(wrench[:3])), pos, quat, sigma, events, now_s
+        )
         w = self._rate_limit(np.where(sel > 0.5, w, 0.0), now_s)
         sel, w, offset, hold = self._watchdog(sel, w, wrench, quat, sigma, events, now_s)
         self._last_w, self._last_w_s = w.copy(), now_s
@@ -466,7 +500,18 @@ class SafetyLayer:
                 out[sl] *= allowed / n
         return out
 
-    def _contact_gate(self, sel: np.ndarray, force_n: float, events: list, now_s: float) -> np.ndarray:
+    def _contact_gate(
+        self,
+        sel: np.ndarray,
+        w: np.ndarray,
+        force_n: float,
+        pos: np.ndarray,
+        quat: np.ndarray,
+        sigma: np.ndarray,
+        events: list,
+        now_s: float,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(S, Ŵ) after the contact gate: unchanged in contact, a bounded search before it (step 6)."""
         c = self.config
         if force_n > c.contact_force_n:
             self._in_contact = True
@@ -478,12 +523,52 @@ class SafetyLayer:
                 self._release_count = 0
         else:
             self._release_count = 0
-        if c.require_contact and not self._in_contact and sel.any():
-            axes = np.flatnonzero(sel).tolist()
-            detail = f"force axes {axes} kept in position: no contact (|f| = {force_n:.2f} N)"
+        if not c.require_contact or self._in_contact or not sel.any():
+            self._search_from, self._search_spent, self._searching = None, False, False
+            return sel, w
+        axes = np.flatnonzero(sel)
+        if self._search_from is None:
+            self._search_from = pos.copy()
+        # Travel along the searching force axes (their directions in the base frame: R_tcp Σ): beyond
+        # the reference in the direction each axis pushes, or (no reference given) from the start.
+        forces = axes[axes < 3]
+        along = (quat_to_mat(quat) @ sigma)[:, forces].T
+        if self._reference_pos is not None:
+            ahead = along @ (pos - self._reference_pos) * np.where(w[forces] < 0, -1.0, 1.0)
+            travel_m = float(np.linalg.norm(np.maximum(ahead, 0.0)))
+            # While the reference still leads towards the contact, the approach stays in position mode
+            # (a capped search would only be slower); the search takes over where the reference stops.
+            lag_m = float(max(-ahead.min(), 0.0)) if ahead.size else 0.0
+            if self._searching and lag_m > c.search_stop_lag_m:
+                self._searching = False
+            elif not self._searching and lag_m <= c.search_start_lag_m:
+                self._searching = True
+            if not self._searching and not self._search_spent:
+                detail = (
+                    f"force axes {axes.tolist()} kept in position: no contact (|f| = {force_n:.2f} N), "
+                    f"the reference leads by {lag_m * 1e3:.1f} mm"
+                )
+                self._emit(events, "contact_gate", detail, now_s)
+                return np.zeros(6), np.zeros(6)
+        else:
+            travel_m = float(np.linalg.norm(along @ (pos - self._search_from)))
+        if self._search_spent or travel_m >= c.search_travel_m:
+            self._search_spent = True
+            detail = (
+                f"force axes {axes.tolist()} kept in position: no contact (|f| = {force_n:.2f} N) "
+                f"after {travel_m * 1e3:.1f} mm of search (limit {c.search_travel_m * 1e3:.1f} mm)"
+            )
             self._emit(events, "contact_gate", detail, now_s)
-            return np.zeros(6)
-        return sel
+            return np.zeros(6), np.zeros(6)
+        capped = w.copy()
+        for sl, cap in ((slice(0, 3), c.search_force_n), (slice(3, 6), c.search_torque_nm)):
+            n = float(np.linalg.norm(capped[sl] * sel[sl]))
+            if n > cap:
+                capped[sl] *= cap / n
+        if not np.allclose(capped * sel, w * sel, rtol=0.0, atol=1e-12):
+            detail = f"searching on axes {axes.tolist()}: Ŵ capped to {np.round(capped * sel, 3).tolist()}"
+            self._emit(events, "contact_gate", detail, now_s)
+        return sel, capped
 
     def _watchdog(
         self,

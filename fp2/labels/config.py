@@ -192,10 +192,13 @@ TASK_LABEL_CONFIGS: dict[str, LabelConfig] = {
     # and 1-2 N of stiction drag tilts the mean force 10-14° off the normal: pivot_normal removes the
     # drag along the rotation axis (the face normal is ⟂ ω̂), and since the drag fluctuates patch to
     # patch while the normal turns < 20° in the TCP frame over a push, one Σ per push run (drift 30°)
-    # averages the rest (median on seeds 778-782: 13.5° → 8.9°).
+    # averages the rest (median on seeds 778-782: 13.5° → 8.9°). The push *is* the flip: Ŵ keeps the
+    # measured push on the pivoting patches (77 % of contact steps) instead of the default zero force,
+    # which taught π_F "fz selected, 0 N" for the whole push (expert vs recovered |ΔF| median 3.1 → 1.2 N).
     "flip_box": LabelConfig(
         force_threshold_n=1.0,
         pivot_normal=True,
+        pivot_zero_force=False,
         frame_drift_deg=30.0,
         torque_threshold_nm=0.5,
         slide_speed_mps=0.02,

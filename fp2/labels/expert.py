@@ -12,11 +12,10 @@ import numpy as np
 
 from fp2.datasets.reader import EpisodeArrays
 from fp2.labels.config import InteractionMode, LabelConfig
-from fp2.labels.evaluate import EXPERT_FRAME_KEY, EXPERT_MASK_KEY
+from fp2.labels.evaluate import EXPERT_FRAME_KEY, EXPERT_MASK_KEY, EXPERT_WRENCH_KEY
 from fp2.labels.frames import frames_from_6d
 from fp2.labels.recover import LabelError, RecoveredLabels, labels_with_targets
 
-EXPERT_WRENCH_KEY = "expert.wrench"
 EXPERT_KEYS = (EXPERT_FRAME_KEY, EXPERT_MASK_KEY, EXPERT_WRENCH_KEY)
 
 

@@ -112,6 +112,7 @@ class RuntimeCore:
         self.reference.reset(state.tcp_pose, state.gripper)
         self.release.reset()
         self._stiffness = 1.0
+        self._last_reference_pos: np.ndarray | None = np.asarray(state.tcp_pose[:3], dtype=np.float64).copy()
         return state
 
     # ------------------------------------------------------------------ 1. measurements
@@ -231,7 +232,8 @@ class RuntimeCore:
             tcp_pos=None if pose is None else pose[:3],
             tcp_quat=None if pose is None else pose[3:],
         )
-        safe, events = self.safety.filter(policy_cmd, measured, now_s)
+        # The reference the law tracked last step: a contact search's travel is measured past it.
+        safe, events = self.safety.filter(policy_cmd, measured, now_s, reference_pos=self._last_reference_pos)
         safety_ms = (time.perf_counter() - t0) * 1e3
         for ev in events:
             self.log.event(step, now_s, "safety", ev.kind, ev.detail)
@@ -239,6 +241,7 @@ class RuntimeCore:
         t0 = time.perf_counter()
         ref = self.reference.next(hold=safe.hold_reference)
         traj_pose = ref.pose
+        self._last_reference_pos = np.asarray(traj_pose[:3], dtype=np.float64).copy()
         if regen is not None and not safe.hold_reference:
             traj_pose = np.concatenate([regen[0, :3], quat_normalize(regen[0, 3:7])])
             self.reference.override(traj_pose)
