@@ -187,9 +187,25 @@ def test_contact_gate_searches_with_bounded_force_and_travel() -> None:
     assert cmd.selection[2] == 1.0 and cmd.wrench_des[2] == 10.0
 
 
+def test_only_pushing_force_axes_search_before_contact() -> None:
+    """An axis meant to comply once in contact (Ŵ ≈ 0: an insertion's x/y) and every torque axis hold position
+    in free space; only the axis that pushes searches. Nothing pushes: all hold position until contact."""
+    clock = Clock(SafetyLayer(SafetyConfig(mask_on_steps=1, **NO_RAMP)))
+    comply_xy = policy(prob=[1.0, 1.0, 1.0, 1.0, 0, 0], wrench=(0.3, -0.2, 8.0, 0.5, 0, 0))
+    clock.step(comply_xy, reading())
+    cmd, _ = clock.step(comply_xy, reading())
+    np.testing.assert_array_equal(cmd.selection, [0, 0, 1, 0, 0, 0])
+    np.testing.assert_allclose(cmd.wrench_des, [0, 0, 3.0, 0, 0, 0])
+    cmd, _ = clock.step(policy(prob=[1.0, 1.0, 1.0, 0, 0, 0], wrench=(0.3, -0.2, 1.0, 0, 0, 0)), reading())
+    assert not cmd.selection.any() and not cmd.wrench_des.any()
+    cmd, _ = clock.step(comply_xy, reading(force=(0, 0, 3.0)))  # in contact: everything π_F asked for
+    np.testing.assert_array_equal(cmd.selection, [1, 1, 1, 1, 0, 0])
+
+
 def test_contact_search_takes_over_where_the_reference_stops() -> None:
-    """With the reference given (the runtime gives it): while it leads the TCP towards the contact the
-    approach stays in position mode; once the TCP has caught up, the force axis searches on past it, and
+    """With the reference given (the runtime gives it): while it moves or leads the TCP towards the contact
+    the approach stays in position mode; once it has stopped and the TCP has caught up, the force axis
+    searches on past it, and
     after search_travel_m past it holds position until contact."""
     cfg = SafetyConfig(mask_on_steps=1, **NO_RAMP)
     layer = SafetyLayer(cfg)
@@ -204,6 +220,8 @@ def test_contact_search_takes_over_where_the_reference_stops() -> None:
 
     for k in range(10):  # the reference descends 2 mm per step, the TCP 10 mm behind it: position mode
         assert not step(0.31 - 0.002 * k, 0.30 - 0.002 * k).selection.any()
+    for k in range(10, 14):  # the TCP on a reference still moving: no search overtakes it
+        assert not step(0.30 - 0.002 * k, 0.30 - 0.002 * k).selection.any()
     ref_z = 0.28  # the reference has stopped short of the surface; the TCP catches up
     assert not step(ref_z + 0.003, ref_z).selection.any()
     assert step(ref_z + 0.0005, ref_z).wrench_des[2] == pytest.approx(-cfg.search_force_n)

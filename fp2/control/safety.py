@@ -15,12 +15,13 @@
    make an axis chatter;
 5. Ŵ is clamped per axis and by force / torque norm;
 6. contact gate: before contact (measured force norm below ``contact_force_n``; contact ends after
-   ``contact_release_steps`` below ``contact_release_force_n``) a force axis is a *guarded search*: Ŵ is
-   capped at ``search_force_n`` / ``search_torque_nm`` (the law already caps the search speed), and once
+   ``contact_release_steps`` below ``contact_release_force_n``) a force axis that pushes (|Ŵ_i| ≥
+   ``contact_force_n``) is a *guarded search* (the other force axes and every torque axis hold position
+   until contact): Ŵ's norm is capped at ``search_force_n`` (the law caps the search speed), and once
    the TCP has gone ``search_travel_m`` along the searching axes past the motion reference (or, when the
    caller gives no reference, since the search began) they go back to position mode until contact.
-   With the reference given, the axes stay in position mode while it still leads the TCP towards the
-   contact: the search only continues the motion where the reference stops short.
+   With the reference given, the axes stay in position mode while it still moves or leads the TCP
+   towards the contact: the search only continues the motion where the reference stops short.
    This is how a surface lower than the cameras placed it is found (the reference stops short, a force
    axis goes on); ``search_travel_m = 0`` keeps every force axis in position mode until contact;
 7. measured-wrench watchdog: above the soft limit the commanded force (torque) is scaled down linearly,
@@ -86,16 +87,18 @@ class SafetyConfig:
     mask_on_steps: int = 3  # consecutive 50 Hz steps above the on-threshold before an axis turns force
     mask_off_steps: int = 5
     require_contact: bool = True
-    # Before contact a force axis only searches (see the module docstring, step 6): this far (m, along
-    # the searching axes, from where the search began) and with at most this much force / torque.
+    # Before contact a pushing force axis only searches (module docstring, step 6): this far (m, along
+    # the searching axes, past the reference) and with at most this much force (N).
     search_travel_m: float = 0.015
     # With the reference given, the approach stays in position mode while the reference leads the TCP
     # along the force axes; the search starts within search_start_lag_m of it (and gives the axis back to
     # the reference if it leads by more than search_stop_lag_m again).
     search_start_lag_m: float = 0.001
     search_stop_lag_m: float = 0.005
+    # ... and only once the reference has stopped along them (slower than this): a search never overtakes
+    # a reference still on its way (an insertion's slow descent, whose x/y is still aligning).
+    search_reference_speed_mps: float = 0.002
     search_force_n: float = 3.0
-    search_torque_nm: float = 0.3
     contact_force_n: float = 2.0
     contact_release_force_n: float = 1.0
     contact_release_steps: int = 10
@@ -132,8 +135,10 @@ class SafetyConfig:
             < 1
         ):
             raise ValueError("SafetyConfig: step counts must be >= 1")
-        if not (self.search_travel_m >= 0 and self.search_force_n >= 0 and self.search_torque_nm >= 0):
-            raise ValueError("SafetyConfig: expected search_travel_m, search_force_n, search_torque_nm >= 0")
+        if not (self.search_travel_m >= 0 and self.search_force_n >= 0):
+            raise ValueError("SafetyConfig: expected search_travel_m >= 0 and search_force_n >= 0")
+        if not self.search_reference_speed_mps >= 0:
+            raise ValueError("SafetyConfig.search_reference_speed_mps: expected >= 0")
         if not 0 <= self.search_start_lag_m <= self.search_stop_lag_m:
             raise ValueError("SafetyConfig: expected 0 <= search_start_lag_m <= search_stop_lag_m")
         if not 0 <= self.contact_release_force_n <= self.contact_force_n:
@@ -264,6 +269,7 @@ class SafetyLayer:
         self._release_count = 0
         self._search_from: np.ndarray | None = None  # TCP position (3,) where the current search began
         self._reference_pos: np.ndarray | None = None  # this step's reference position (3,), if given
+        self._previous_reference: tuple[np.ndarray, float] | None = None  # last step's, and its time
         self._search_spent = False  # this search has used its travel: position mode until contact
         self._searching = False  # the TCP has caught up with the reference: the force axes search on
         self._tripped = np.zeros(2, dtype=bool)  # force block, torque block
@@ -322,6 +328,8 @@ class SafetyLayer:
         try:
             self._reference_pos = _finite(reference_pos, (3,))
             cmd = self._filter(policy_cmd, measured, now_s, events)
+            if self._reference_pos is not None:
+                self._previous_reference = (self._reference_pos, float(now_s))
         except Exception as e:  # the control loop must keep running; the event makes the bug visible
             logger.exception("safety: internal error; holding the last safe command as impedance")
             self._emit(events, "internal_error", f"{type(e).__name__}: {e}", now_s)
@@ -526,27 +534,43 @@ class SafetyLayer:
         if not c.require_contact or self._in_contact or not sel.any():
             self._search_from, self._search_spent, self._searching = None, False, False
             return sel, w
-        axes = np.flatnonzero(sel)
+        # Only a force axis that pushes (|Ŵ_i| ≥ the contact threshold) searches: the others — an x/y
+        # axis meant to comply once in contact, every torque axis — hold position until contact rather
+        # than float free in the air.
+        search = np.zeros(6)
+        search[:3] = sel[:3] * (np.abs(w[:3]) >= c.contact_force_n)
+        axes = np.flatnonzero(search)
+        held = np.flatnonzero(sel).tolist()
+        if not axes.size:
+            self._emit(events, "contact_gate", f"force axes {held} kept in position: no contact", now_s)
+            return np.zeros(6), np.zeros(6)
         if self._search_from is None:
             self._search_from = pos.copy()
-        # Travel along the searching force axes (their directions in the base frame: R_tcp Σ): beyond
-        # the reference in the direction each axis pushes, or (no reference given) from the start.
-        forces = axes[axes < 3]
-        along = (quat_to_mat(quat) @ sigma)[:, forces].T
+        # Travel along the searching axes (their directions in the base frame: R_tcp Σ): beyond the
+        # reference in the direction each axis pushes, or (no reference given) from the start.
+        along = (quat_to_mat(quat) @ sigma)[:, axes].T
         if self._reference_pos is not None:
-            ahead = along @ (pos - self._reference_pos) * np.where(w[forces] < 0, -1.0, 1.0)
+            ahead = along @ (pos - self._reference_pos) * np.where(w[axes] < 0, -1.0, 1.0)
             travel_m = float(np.linalg.norm(np.maximum(ahead, 0.0)))
             # While the reference still leads towards the contact, the approach stays in position mode
             # (a capped search would only be slower); the search takes over where the reference stops.
-            lag_m = float(max(-ahead.min(), 0.0)) if ahead.size else 0.0
+            lag_m = float(max(-ahead.min(), 0.0))
+            ref_speed = float("inf")
+            if self._previous_reference is not None and now_s > self._previous_reference[1]:
+                moved = along @ (self._reference_pos - self._previous_reference[0])
+                ref_speed = float(np.abs(moved).max()) / (now_s - self._previous_reference[1])
             if self._searching and lag_m > c.search_stop_lag_m:
                 self._searching = False
-            elif not self._searching and lag_m <= c.search_start_lag_m:
+            elif (
+                not self._searching
+                and lag_m <= c.search_start_lag_m
+                and ref_speed <= c.search_reference_speed_mps
+            ):
                 self._searching = True
             if not self._searching and not self._search_spent:
                 detail = (
-                    f"force axes {axes.tolist()} kept in position: no contact (|f| = {force_n:.2f} N), "
-                    f"the reference leads by {lag_m * 1e3:.1f} mm"
+                    f"force axes {held} kept in position: no contact (|f| = {force_n:.2f} N), the reference "
+                    f"leads by {lag_m * 1e3:.1f} mm at {ref_speed * 1e3:.1f} mm/s"
                 )
                 self._emit(events, "contact_gate", detail, now_s)
                 return np.zeros(6), np.zeros(6)
@@ -555,20 +579,18 @@ class SafetyLayer:
         if self._search_spent or travel_m >= c.search_travel_m:
             self._search_spent = True
             detail = (
-                f"force axes {axes.tolist()} kept in position: no contact (|f| = {force_n:.2f} N) "
+                f"force axes {held} kept in position: no contact (|f| = {force_n:.2f} N) "
                 f"after {travel_m * 1e3:.1f} mm of search (limit {c.search_travel_m * 1e3:.1f} mm)"
             )
             self._emit(events, "contact_gate", detail, now_s)
             return np.zeros(6), np.zeros(6)
-        capped = w.copy()
-        for sl, cap in ((slice(0, 3), c.search_force_n), (slice(3, 6), c.search_torque_nm)):
-            n = float(np.linalg.norm(capped[sl] * sel[sl]))
-            if n > cap:
-                capped[sl] *= cap / n
-        if not np.allclose(capped * sel, w * sel, rtol=0.0, atol=1e-12):
-            detail = f"searching on axes {axes.tolist()}: Ŵ capped to {np.round(capped * sel, 3).tolist()}"
-            self._emit(events, "contact_gate", detail, now_s)
-        return sel, capped
+        capped = w * search
+        norm = float(np.linalg.norm(capped[:3]))
+        if norm > c.search_force_n:
+            capped *= c.search_force_n / norm
+        detail = f"searching on axes {axes.tolist()} (of {held}), Ŵ {np.round(capped, 2).tolist()}"
+        self._emit(events, "contact_gate", detail, now_s)
+        return search, capped
 
     def _watchdog(
         self,
