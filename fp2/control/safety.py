@@ -95,8 +95,8 @@ class SafetyConfig:
     # the reference if it leads by more than search_stop_lag_m again).
     search_start_lag_m: float = 0.001
     search_stop_lag_m: float = 0.005
-    # ... and only once the reference has stopped along them (slower than this): a search never overtakes
-    # a reference still on its way (an insertion's slow descent, whose x/y is still aligning).
+    # ... and only while the reference has stopped along them (slower than this; it ends above twice this):
+    # a search never overtakes a reference on its way (an insertion's descent, whose x/y still aligns).
     search_reference_speed_mps: float = 0.002
     search_force_n: float = 3.0
     contact_force_n: float = 2.0
@@ -559,8 +559,10 @@ class SafetyLayer:
             if self._previous_reference is not None and now_s > self._previous_reference[1]:
                 moved = along @ (self._reference_pos - self._previous_reference[0])
                 ref_speed = float(np.abs(moved).max()) / (now_s - self._previous_reference[1])
-            if self._searching and lag_m > c.search_stop_lag_m:
-                self._searching = False
+            if self._searching and (
+                lag_m > c.search_stop_lag_m or ref_speed > 2 * c.search_reference_speed_mps
+            ):
+                self._searching = False  # the reference moves on again: the approach is its own again
             elif (
                 not self._searching
                 and lag_m <= c.search_start_lag_m
