@@ -166,6 +166,7 @@ def test_pipeline_runs_a_correction_round_and_scores_the_bound(tmp_path: Path) -
         policy_steps=2,
         eval_trials=1,
         workers=1,
+        correction_rounds=1,  # the default is two; one shows the wiring
         correction_episodes=1,
         evaluate_demos_only=False,  # one eval fewer: the round-0 π_F is scored as "fp2" is
         rollout_overrides=(SHORT,),  # 40-step evaluation and correction episodes: the wiring, not the scores

@@ -3,7 +3,7 @@
 Each stage writes into ``<out>/`` and is skipped when its output already exists, so an interrupted
 pipeline continues where it stopped (the training stages also resume mid-stage).
 
-After stage 3, ``correction_rounds`` DAgger rounds (default 1, none with ``--quick``; sim only,
+After stage 3, ``correction_rounds`` DAgger rounds (default 2, none with ``--quick``; sim only,
 :mod:`fp2_plugins.mujoco.corrections`): the current stack runs ``correction_episodes`` episodes in training
 worlds, the task's feedback-only regulator labels every state it reached, and ψ and π_F are trained again on
 the demos plus all corrections so far (``s2_compressor_r<k>``, ``s3_force_policy_r<k>``; ``run.json`` points
@@ -54,7 +54,9 @@ class PipelineConfig:
     workers: int = 2
     policy_variant: str = "fp2"
     base: str | None = None  # a stage-0 checkpoint to adapt; None: the toy is pre-trained here (stage 0)
-    correction_rounds: int = 1  # DAgger rounds after stage 3 (0: π_F from the demos alone)
+    # DAgger rounds after stage 3 (0: π_F from the demos alone). Two: on the oracle backend flip_box went
+    # 0.04 → 0.52 → 0.96 and insert_ev_charger 0.12 → 0.48 → 0.72 (→ 0.84 after a third) over the rounds.
+    correction_rounds: int = 2
     correction_episodes: int = 20  # episodes of the current stack per round, labelled by the regulator
     correction_seed: int = 50_000  # round k uses seeds correction_seed + (k − 1) · correction_episodes + i
     evaluate_demos_only: bool = True  # with correction rounds: also score the round-0 π_F
