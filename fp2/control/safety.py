@@ -268,7 +268,6 @@ class SafetyLayer:
         self._in_contact = False
         self._release_count = 0
         self._search_from: np.ndarray | None = None  # TCP position (3,) where the current search began
-        self._reference_pos: np.ndarray | None = None  # this step's reference position (3,), if given
         self._previous_reference: tuple[np.ndarray, float] | None = None  # last step's, and its time
         self._search_spent = False  # this search has used its travel: position mode until contact
         self._searching = False  # the TCP has caught up with the reference: the force axes search on
@@ -326,10 +325,10 @@ class SafetyLayer:
         events: list[SafetyEvent] = []
         self._raised = set()
         try:
-            self._reference_pos = _finite(reference_pos, (3,))
-            cmd = self._filter(policy_cmd, measured, now_s, events)
-            if self._reference_pos is not None:
-                self._previous_reference = (self._reference_pos, float(now_s))
+            reference = _finite(reference_pos, (3,))
+            cmd = self._filter(policy_cmd, measured, now_s, events, reference)
+            if reference is not None:
+                self._previous_reference = (reference, float(now_s))
         except Exception as e:  # the control loop must keep running; the event makes the bug visible
             logger.exception("safety: internal error; holding the last safe command as impedance")
             self._emit(events, "internal_error", f"{type(e).__name__}: {e}", now_s)
@@ -357,7 +356,12 @@ class SafetyLayer:
         )
 
     def _filter(
-        self, policy_cmd: PolicyCommand | None, measured: Any, now_s: float, events: list
+        self,
+        policy_cmd: PolicyCommand | None,
+        measured: Any,
+        now_s: float,
+        events: list,
+        reference: np.ndarray | None,
     ) -> SafeCommand:
         c = self.config
         wrench = _finite(getattr(measured, "wrench_base", None), (6,))
@@ -419,7 +423,7 @@ class SafetyLayer:
         sel = self._debounce(prob, events, now_s)
         w = self._clamp(w_hat, events, now_s)
         sel, w = self._contact_gate(
-            sel, w, float(np.linalg.norm(wrench[:3])), pos, quat, sigma, events, now_s
+            sel, w, float(np.linalg.norm(wrench[:3])), pos, quat, sigma, reference, events, now_s
         )
         w = self._rate_limit(np.where(sel > 0.5, w, 0.0), now_s)
         sel, w, offset, hold = self._watchdog(sel, w, wrench, quat, sigma, events, now_s)
@@ -516,10 +520,12 @@ class SafetyLayer:
         pos: np.ndarray,
         quat: np.ndarray,
         sigma: np.ndarray,
+        reference: np.ndarray | None,
         events: list,
         now_s: float,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(S, Ŵ) after the contact gate: unchanged in contact, a bounded search before it (step 6)."""
+        """(S, Ŵ) after the contact gate: unchanged in contact, a bounded search before it (step 6);
+        ``reference`` is this step's reference position (3,) or None."""
         c = self.config
         if force_n > c.contact_force_n:
             self._in_contact = True
@@ -549,15 +555,15 @@ class SafetyLayer:
         # Travel along the searching axes (their directions in the base frame: R_tcp Σ): beyond the
         # reference in the direction each axis pushes, or (no reference given) from the start.
         along = (quat_to_mat(quat) @ sigma)[:, axes].T
-        if self._reference_pos is not None:
-            ahead = along @ (pos - self._reference_pos) * np.where(w[axes] < 0, -1.0, 1.0)
+        if reference is not None:
+            ahead = along @ (pos - reference) * np.where(w[axes] < 0, -1.0, 1.0)
             travel_m = float(np.linalg.norm(np.maximum(ahead, 0.0)))
             # While the reference still leads towards the contact, the approach stays in position mode
             # (a capped search would only be slower); the search takes over where the reference stops.
             lag_m = float(max(-ahead.min(), 0.0))
             ref_speed = float("inf")
             if self._previous_reference is not None and now_s > self._previous_reference[1]:
-                moved = along @ (self._reference_pos - self._previous_reference[0])
+                moved = along @ (reference - self._previous_reference[0])
                 ref_speed = float(np.abs(moved).max()) / (now_s - self._previous_reference[1])
             if self._searching and (
                 lag_m > c.search_stop_lag_m or ref_speed > 2 * c.search_reference_speed_mps

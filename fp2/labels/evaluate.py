@@ -64,6 +64,11 @@ def _counts(
         raise LabelError(
             f"expert_frame_6d: expected shape ({n}, 6) to match the recovered labels, got {exp_frame.shape}"
         )
+    exp_wrench = None if expert_wrench is None else np.asarray(expert_wrench, dtype=np.float64)
+    if exp_wrench is not None and exp_wrench.shape != (n, 6):
+        raise LabelError(
+            f"expert_wrench: expected shape ({n}, 6) to match the recovered labels, got {exp_wrench.shape}"
+        )
     exp_bits = exp_mask > 0.5
     rec_bits = np.asarray(recovered.mask_pre_lead) > 0.5
     counted = exp_bits.any(axis=1) | rec_bits.any(axis=1)
@@ -77,12 +82,7 @@ def _counts(
         cos = np.sum(z_true * z_rec, axis=1)
         sin = np.linalg.norm(np.cross(z_true, z_rec), axis=1)
         angles = np.degrees(np.arctan2(sin, cos))
-        if expert_wrench is not None:
-            exp_wrench = np.asarray(expert_wrench, dtype=np.float64)
-            if exp_wrench.shape != (n, 6):
-                raise LabelError(
-                    f"expert_wrench: expected shape ({n}, 6) as the labels, got {exp_wrench.shape}"
-                )
+        if exp_wrench is not None:
             f_true = _selected_force_tcp(frame_true, exp_mask[expert_contact], exp_wrench[expert_contact])
             f_rec = _selected_force_tcp(
                 frame_rec,
@@ -150,10 +150,11 @@ def evaluate_against_expert(episodes: list[EpisodeArrays], config: LabelConfig) 
     """
     if not episodes:
         raise LabelError("evaluate_against_expert: no episodes given")
+    with_wrench = all(EXPERT_WRENCH_KEY in ep.arrays for ep in episodes)
     counts = []
     for ep in episodes:
         rec = recover_episode(ep, config, lead=False)
-        wrench = ep[EXPERT_WRENCH_KEY] if all(EXPERT_WRENCH_KEY in e.arrays for e in episodes) else None
+        wrench = ep[EXPERT_WRENCH_KEY] if with_wrench else None
         counts.append(_counts(rec, ep[EXPERT_MASK_KEY], ep[EXPERT_FRAME_KEY], wrench))
     out: dict[str, float] = dict(_summary(counts))
     # The spread over episodes (standard errors of the per-episode values), so a threshold on the pooled
